@@ -1,0 +1,47 @@
+# pilebed — top-level commands. See README.md.
+#   make run    dependencies, build, the demo pipeline
+#   make test   dependencies, build, the test suite
+#   make bench  speed against the LAMMPS baseline on the shared bench bed
+
+SHELL      := /bin/bash
+BUILD      ?= build
+JOBS       ?= $(shell nproc 2>/dev/null || echo 2)
+BENCH_BED  ?= $(firstword $(wildcard ../shared/bench/bed47k.csv) bench/bed47k.csv)
+BENCH_STEPS ?= 2000
+
+# The one list of system packages the project needs (Debian 12).
+DEB_PACKAGES := build-essential cmake git pkg-config \
+  libeigen3-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libgtest-dev \
+  libsqlite3-dev sqlite3 python3 python3-matplotlib python3-h5py python3-numpy
+
+.PHONY: all deps build test bench run clean
+all: build
+
+deps:
+	@missing=""; for p in $(DEB_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "deps: installing$$missing"; \
+	  if [ "$$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $$missing; \
+	else echo "deps: all $(words $(DEB_PACKAGES)) packages present"; fi
+
+$(BUILD)/CMakeCache.txt:
+	cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release
+
+build: deps $(BUILD)/CMakeCache.txt
+	cmake --build $(BUILD) -j $(JOBS)
+
+test: build
+	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
+
+bench: build
+	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --compare-lammps
+
+run: build
+	@if [ -f workflows/pipeline.mk ]; then $(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD); \
+	else echo "make run: the stage pipeline is not built yet (workflows/pipeline.mk is missing); 'make test' and 'make bench' work" >&2; exit 2; fi
+
+clean:
+	rm -rf $(BUILD)
