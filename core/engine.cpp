@@ -1,0 +1,424 @@
+#include "core/engine.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+#include "core/contact_law.hpp"
+#include "core/error.hpp"
+
+namespace pilebed {
+namespace {
+
+std::string fmt_g(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+// Rotation by a small angle without sin/cos calls: the series is exact to
+// rounding for |φ| < 1e-2 (next term φ⁷/7! < 2e-18), which covers every
+// physical step; larger angles fall back to the library.
+inline void rotate(double& c, double& s, double phi) {
+  double cp, sp;
+  if (std::fabs(phi) < 1e-2) {
+    const double p2 = phi * phi;
+    sp = phi * (1 - p2 / 6 * (1 - p2 / 20 * (1 - p2 / 42)));
+    cp = 1 - p2 / 2 * (1 - p2 / 12 * (1 - p2 / 30));
+  } else {
+    sp = std::sin(phi);
+    cp = std::cos(phi);
+  }
+  const double c2 = c * cp - s * sp, s2 = s * cp + c * sp;
+  // One Newton step towards |(c,s)| = 1 keeps rounding drift from accumulating.
+  const double f = 1.5 - 0.5 * (c2 * c2 + s2 * s2);
+  c = c2 * f;
+  s = s2 * f;
+}
+
+// ---- phases -------------------------------------------------------------------
+
+void kick(World& w, double h, bool drift) {
+  const double dt = w.params.dt, gx = w.params.gx, gy = w.params.gy;
+  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
+#pragma omp parallel for schedule(static)
+  for (std::int64_t b = 0; b < nb; ++b) {
+    if (w.bkind[b] == BodyKind::Dynamic) {
+      const double im = 1.0 / w.bm[b];
+      w.bvx[b] += h * (w.bfx[b] * im + gx);
+      w.bvy[b] += h * (w.bfy[b] * im + gy);
+      w.bw[b] += h * w.btq[b] / w.bI[b];
+      if (drift) {
+        w.bx[b] += dt * w.bvx[b];
+        w.by[b] += dt * w.bvy[b];
+        const double phi = dt * w.bw[b];
+        w.bth[b] += phi;
+        rotate(w.bc[b], w.bs[b], phi);
+      }
+    } else if (drift && w.bkind[b] == BodyKind::Kinematic) {
+      w.bx[b] += dt * w.bvx[b];
+      w.by[b] += dt * w.bvy[b];
+    }
+  }
+}
+
+// Element world state from the bodies; returns the largest element displacement
+// since the last rebuild (max is exact, so any thread count agrees).
+double sync_and_skin(World& w) {
+  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
+  double dmax2 = 0;
+#pragma omp parallel for schedule(static) reduction(max : dmax2)
+  for (std::int64_t b = 0; b < nb; ++b) {
+    const double c = w.bc[b], s = w.bs[b];
+    for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
+      const double rx = c * w.elx[k] - s * w.ely[k], ry = s * w.elx[k] + c * w.ely[k];
+      ElemHot& e = w.el[k];
+      e.x = w.bx[b] + rx;
+      e.y = w.by[b] + ry;
+      e.vx = w.bvx[b] - w.bw[b] * ry;
+      e.vy = w.bvy[b] + w.bw[b] * rx;
+      e.w = w.bw[b];
+      const double dx = e.x - w.xref[k], dy = e.y - w.yref[k];
+      dmax2 = std::max(dmax2, dx * dx + dy * dy);
+    }
+  }
+  double vk = 0;
+  for (std::int64_t b = 0; b < nb; ++b)
+    if (w.bkind[b] == BodyKind::Kinematic) vk = std::max(vk, std::hypot(w.bvx[b], w.bvy[b]));
+  w.seg_ref_disp += vk * w.params.dt;
+  for (Segment& sg : w.segs) {
+    const int b = w.body_slot[sg.body];
+    sg.wax = w.bx[b] + sg.ax; sg.way = w.by[b] + sg.ay;
+    sg.wbx = w.bx[b] + sg.bx; sg.wby = w.by[b] + sg.by;
+  }
+  return std::sqrt(dmax2);
+}
+
+// Contact forces: every contact on its own, so threads never share a write.
+// Returns true if some contact exceeded the overlap limit.
+bool compute_forces(World& w, double dt_hist) {
+  const double ratio = w.params.max_overlap_ratio;
+  const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
+  const std::int64_t ncs = static_cast<std::int64_t>(w.n_cs);
+  const std::int64_t ncp = static_cast<std::int64_t>(w.n_cp);
+  Contact* C = w.contacts.data();
+  const ElemHot* E = w.el.data();
+  int bad = 0;
+
+  // FLOPs per touching element–element pair ≈ 90 and one sqrt; the loop streams
+  // the contact array (80 B) and reads two 64-byte element lines.
+#pragma omp parallel for schedule(static) reduction(| : bad)
+  for (std::int64_t k = 0; k < ncc; ++k) {
+    Contact& c = C[k];
+    const ElemHot& ea = E[c.a];
+    const ElemHot& eb = E[c.b];
+    const double dx = eb.x - ea.x, dy = eb.y - ea.y;
+    const double rs = ea.r + eb.r;
+    const double d2 = dx * dx + dy * dy;
+    if (d2 >= rs * rs) {
+      if (c.fx != 0 || c.fy != 0 || c.fsx != 0 || c.fsy != 0) {
+        // Whatever the tangential spring still held is released on separation.
+        if (c.fsx != 0 || c.fsy != 0)
+          c.d_fric += (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * w.pair(ea.mat, eb.mat).ks);
+        c.fsx = c.fsy = c.fx = c.fy = c.ta = c.tb = 0;
+      }
+      continue;
+    }
+    const double d = std::sqrt(d2);
+    const double inv = 1.0 / d;
+    const double nx = dx * inv, ny = dy * inv;
+    const double delta = rs - d;
+    const double arm_a = ea.r - 0.5 * delta, arm_b = eb.r - 0.5 * delta;
+    // Contact-point velocities: v + ω × r, with r = +arm_a n for a and −arm_b n for b.
+    const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
+    const double vbx = eb.vx + eb.w * arm_b * ny, vby = eb.vy - eb.w * arm_b * nx;
+    const ContactParams& p = w.pair(ea.mat, eb.mat);
+    apply_contact_law(p, nx, ny, delta, vbx - vax, vby - vay, dt_hist, c);
+    const double cross = nx * c.fy - ny * c.fx;
+    c.ta = arm_a * cross;
+    c.tb = arm_b * cross;
+    if (ea.driven | eb.driven) {
+      // Work done on the system by a driven body: its contact force on the other
+      // side times its own contact-point velocity.
+      const double pw = (eb.driven ? c.fx * vbx + c.fy * vby : 0.0) - (ea.driven ? c.fx * vax + c.fy * vay : 0.0);
+      c.w_bnd += pw * dt_hist;
+    }
+    bad |= delta > ratio * std::min(ea.r, eb.r);
+  }
+
+  // Element–wall (capsule) contacts: few, but the same law.
+#pragma omp parallel for schedule(static) reduction(| : bad)
+  for (std::int64_t q = 0; q < ncs; ++q) {
+    Contact& c = C[ncc + q];
+    const ElemHot& ea = E[c.a];
+    const Segment& sg = w.segs[c.b];
+    const double ex = sg.wbx - sg.wax, ey = sg.wby - sg.way;
+    const double l2 = ex * ex + ey * ey;
+    double u = l2 > 0 ? ((ea.x - sg.wax) * ex + (ea.y - sg.way) * ey) / l2 : 0.0;
+    u = std::clamp(u, 0.0, 1.0);
+    const double dx = sg.wax + u * ex - ea.x, dy = sg.way + u * ey - ea.y;
+    const double rs = ea.r + sg.half_t;
+    const double d2 = dx * dx + dy * dy;
+    if (d2 >= rs * rs || !(d2 > 0)) {
+      if (c.fsx != 0 || c.fsy != 0)
+        c.d_fric += (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * w.pair(ea.mat, sg.mat).ks);
+      c.fsx = c.fsy = c.fx = c.fy = c.ta = c.tb = 0;
+      continue;
+    }
+    const double d = std::sqrt(d2);
+    const double nx = dx / d, ny = dy / d;
+    const double delta = rs - d;
+    const double arm_a = ea.r - 0.5 * delta;
+    const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
+    const int ob = w.body_slot[sg.body];
+    const double vbx = w.bvx[ob], vby = w.bvy[ob];  // walls translate only
+    apply_contact_law(w.pair(ea.mat, sg.mat), nx, ny, delta, vbx - vax, vby - vay, dt_hist, c);
+    c.ta = arm_a * (nx * c.fy - ny * c.fx);
+    c.tb = 0;
+    c.w_bnd += (c.fx * vbx + c.fy * vby) * dt_hist;
+    bad |= delta > ratio * ea.r;
+  }
+
+  // Element–plane contacts.
+  for (std::int64_t q = 0; q < ncp; ++q) {
+    Contact& c = C[ncc + ncs + q];
+    const ElemHot& ea = E[c.a];
+    const Plane& pl = w.planes[c.b];
+    const double dist = (ea.x - pl.px) * pl.nx + (ea.y - pl.py) * pl.ny;
+    if (dist >= ea.r) {
+      if (c.fsx != 0 || c.fsy != 0)
+        c.d_fric += (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * w.pair(ea.mat, pl.mat).ks);
+      c.fsx = c.fsy = c.fx = c.fy = c.ta = c.tb = 0;
+      continue;
+    }
+    const double nx = -pl.nx, ny = -pl.ny;
+    const double delta = ea.r - dist;
+    const double arm_a = ea.r - 0.5 * delta;
+    const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
+    apply_contact_law(w.pair(ea.mat, pl.mat), nx, ny, delta, -vax, -vay, dt_hist, c);
+    c.ta = arm_a * (nx * c.fy - ny * c.fx);
+    c.tb = 0;
+    bad |= delta > ratio * ea.r;
+  }
+  return bad != 0;
+}
+
+// Per body: its elements in local order, each element's contacts in partner-id
+// order. The order of every floating-point sum is fixed by stable ids alone.
+void gather(World& w) {
+  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
+  const Contact* C = w.contacts.data();
+#pragma omp parallel for schedule(static)
+  for (std::int64_t b = 0; b < nb; ++b) {
+    if (w.bkind[b] != BodyKind::Dynamic) continue;
+    double fx = 0, fy = 0, tq = 0;
+    for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
+      double ex = 0, ey = 0, et = 0;
+      for (int q = w.adj_begin[k]; q < w.adj_begin[k + 1]; ++q) {
+        const std::int32_t ent = w.adj[q];
+        const Contact& c = C[ent >> 1];
+        if (ent & 1) { ex -= c.fx; ey -= c.fy; et += c.tb; }
+        else { ex += c.fx; ey += c.fy; et += c.ta; }
+      }
+      const double rx = w.el[k].x - w.bx[b], ry = w.el[k].y - w.by[b];
+      fx += ex;
+      fy += ey;
+      tq += et + (rx * ey - ry * ex);
+    }
+    w.bfx[b] = fx;
+    w.bfy[b] = fy;
+    w.btq[b] = tq;
+  }
+}
+
+[[noreturn]] void report_overlap(const World& w) {
+  double worst = -1;
+  std::size_t wk = 0;
+  for (std::int32_t k : w.corder) {
+    const ContactGeometry g = contact_geometry(w, static_cast<std::size_t>(k));
+    if (!g.touching) continue;
+    const Contact& c = w.contacts[k];
+    double rmin = w.el[c.a].r;
+    if (static_cast<std::size_t>(k) < w.n_cc) rmin = std::min(rmin, w.el[c.b].r);
+    const double r = g.overlap / rmin;
+    if (r > worst) { worst = r; wk = static_cast<std::size_t>(k); }
+  }
+  const Contact& c = w.contacts[wk];
+  throw SimulationError(w.step, body_id_of_element(w, c.a),
+                        "explosive overlap: " + fmt_g(worst) + " of the smaller radius (limit " +
+                            fmt_g(w.params.max_overlap_ratio) + ") at contact key " +
+                            std::to_string(w.ckey[wk]) + "; reduce dt or the driving speed");
+}
+
+void check_finite(const World& w) {
+  for (std::size_t id = 0; id < w.body_slot.size(); ++id) {
+    const int b = w.body_slot[id];
+    if (!(std::isfinite(w.bx[b]) && std::isfinite(w.by[b]) && std::isfinite(w.bvx[b]) &&
+          std::isfinite(w.bvy[b]) && std::isfinite(w.bw[b]) && std::isfinite(w.bfx[b]) &&
+          std::isfinite(w.bfy[b]) && std::isfinite(w.btq[b])))
+      throw SimulationError(w.step, static_cast<long long>(id), "non-finite position, velocity or force");
+  }
+}
+
+}  // namespace
+
+CriticalStep critical_dt(const World& w) {
+  CriticalStep out;
+  for (const ContactParams& p : w.pair_table) out.k_max = std::max({out.k_max, p.kn, p.ks});
+  double omega_max = 0;
+  for (std::size_t b = 0; b < w.bx.size(); ++b) {
+    if (w.bkind[b] != BodyKind::Dynamic) continue;
+    double rho = 0;
+    for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k)
+      rho = std::max(rho, std::hypot(w.elx[k], w.ely[k]) + w.el[k].r);
+    const double om = std::sqrt(2 * out.k_max * (1 / w.bm[b] + rho * rho / w.bI[b]));
+    if (om > omega_max) { omega_max = om; out.body = w.bid[b]; }
+  }
+  out.dt_crit = omega_max > 0 ? 2 / omega_max : std::numeric_limits<double>::infinity();
+  return out;
+}
+
+void prepare(World& w) {
+  if (!(w.params.dt > 0)) throw Error("time step: expected dt > 0, got " + fmt_g(w.params.dt));
+  if (w.n_mat == 0) throw Error("no materials: set the material pair table before preparing the world");
+  const CriticalStep cs = critical_dt(w);
+  if (!w.params.allow_unstable_dt && w.params.dt > w.params.dt_safety * cs.dt_crit)
+    throw Error("time step " + fmt_g(w.params.dt) + " s exceeds " + fmt_g(w.params.dt_safety) +
+                " x the critical step " + fmt_g(cs.dt_crit) + " s (= " +
+                fmt_g(w.params.dt_safety * cs.dt_crit) + " s; stiffest contact k = " + fmt_g(cs.k_max) +
+                " N/m, lightest body id " + std::to_string(cs.body) +
+                "); lower dt or set the explicit override for stability studies");
+  if (!w.list_valid) rebuild_contacts(w);
+  if (!w.forces_valid) {
+    w.sync_elements();
+    // An evaluation at fixed state: forces for the first half-kick, no history advance.
+    if (compute_forces(w, 0.0)) report_overlap(w);
+    gather(w);
+    w.forces_valid = true;
+  }
+  if (!w.ledger_set) reset_ledger(w);
+}
+
+void step_once(World& w) {
+  const double dt = w.params.dt;
+  kick(w, 0.5 * dt, true);
+  const double dmax = sync_and_skin(w);
+  if (!w.list_valid || dmax + std::max(dmax, w.seg_ref_disp) > w.params.skin) rebuild_contacts(w);
+  const bool bad = compute_forces(w, dt);
+  gather(w);
+  kick(w, 0.5 * dt, false);
+  ++w.step;
+  w.time += dt;
+  if (bad) report_overlap(w);
+  const int ge = std::max(1, w.params.guard_every);
+  if (w.step % ge == 0) {
+    check_finite(w);
+    evaluate_ledger(w);
+    const Ledger& L = w.ledger;
+    const double scale = std::max(std::fabs(L.w_bnd), std::fabs(L.e_pot - L.e_pot0) + std::fabs(L.e_kin - L.e_kin0) +
+                                                          std::fabs(L.e_strain - L.e_strain0) + L.d_visc + L.d_fric);
+    if (scale > w.params.energy_err_floor && L.err_rel > w.params.max_energy_err)
+      throw SimulationError(w.step, -1,
+                            "energy balance blew up: error " + fmt_g(L.err_abs) + " J = " + fmt_g(L.err_rel) +
+                                " of the energy turnover (limit " + fmt_g(w.params.max_energy_err) +
+                                "); the step is unstable");
+  }
+}
+
+void advance(World& w, std::int64_t nsteps, const std::function<void(const World&)>& after_step) {
+  prepare(w);
+  for (std::int64_t i = 0; i < nsteps; ++i) {
+    step_once(w);
+    if (after_step) after_step(w);
+  }
+}
+
+ContactGeometry contact_geometry(const World& w, std::size_t k) {
+  ContactGeometry g;
+  const Contact& c = w.contacts[k];
+  const ElemHot& ea = w.el[c.a];
+  if (k < w.n_cc) {
+    const ElemHot& eb = w.el[c.b];
+    const double dx = eb.x - ea.x, dy = eb.y - ea.y, d = std::hypot(dx, dy);
+    g.overlap = ea.r + eb.r - d;
+    if (g.overlap <= 0 || !(d > 0)) return g;
+    g.nx = dx / d; g.ny = dy / d;
+  } else if (k < w.n_cc + w.n_cs) {
+    const Segment& sg = w.segs[c.b];
+    const double ex = sg.wbx - sg.wax, ey = sg.wby - sg.way, l2 = ex * ex + ey * ey;
+    const double ur = l2 > 0 ? ((ea.x - sg.wax) * ex + (ea.y - sg.way) * ey) / l2 : 0.0;
+    const double u = std::clamp(ur, 0.0, 1.0);
+    const double dx = sg.wax + u * ex - ea.x, dy = sg.way + u * ey - ea.y, d = std::hypot(dx, dy);
+    g.overlap = ea.r + sg.half_t - d;
+    if (g.overlap <= 0 || !(d > 0)) return g;
+    g.nx = dx / d; g.ny = dy / d;
+    if (sg.role_override != WallRole::Other) g.role = sg.role_override;
+    else if ((sg.tip_at_b && ur >= 1.0) || (!sg.tip_at_b && ur <= 0.0)) g.role = WallRole::Tip;
+    else {
+      const double side = ex * (ea.y - sg.way) - ey * (ea.x - sg.wax);  // > 0: element left of a→b
+      g.role = ((side > 0) == sg.inner_left) ? WallRole::InnerFace : WallRole::OuterFace;
+    }
+  } else {
+    const Plane& pl = w.planes[c.b];
+    const double dist = (ea.x - pl.px) * pl.nx + (ea.y - pl.py) * pl.ny;
+    g.overlap = ea.r - dist;
+    if (g.overlap <= 0) return g;
+    g.nx = -pl.nx; g.ny = -pl.ny;
+  }
+  g.touching = true;
+  const double arm = ea.r - 0.5 * g.overlap;
+  g.px = ea.x + arm * g.nx;
+  g.py = ea.y + arm * g.ny;
+  return g;
+}
+
+const Ledger& evaluate_ledger(World& w) {
+  Ledger& L = w.ledger;
+  double ep = 0, ek = 0;
+  for (std::size_t id = 0; id < w.body_slot.size(); ++id) {
+    const int b = w.body_slot[id];
+    if (w.bkind[b] != BodyKind::Dynamic) continue;
+    ep -= w.bm[b] * (w.params.gx * w.bx[b] + w.params.gy * w.by[b]);
+    ek += 0.5 * w.bm[b] * (w.bvx[b] * w.bvx[b] + w.bvy[b] * w.bvy[b]) + 0.5 * w.bI[b] * w.bw[b] * w.bw[b];
+  }
+  double es = 0, dv = w.retired_visc, df = w.retired_fric, wb = w.retired_w;
+  for (std::int32_t k : w.corder) {
+    const Contact& c = w.contacts[k];
+    dv += c.d_visc;
+    df += c.d_fric;
+    wb += c.w_bnd;
+    const ContactGeometry g = contact_geometry(w, static_cast<std::size_t>(k));
+    if (!g.touching) continue;
+    const std::size_t kk = static_cast<std::size_t>(k);
+    const int mb = kk < w.n_cc ? w.el[c.b].mat : kk < w.n_cc + w.n_cs ? w.segs[c.b].mat : w.planes[c.b].mat;
+    const ContactParams& p = w.pair(w.el[c.a].mat, mb);
+    es += 0.5 * p.kn * g.overlap * g.overlap + (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * p.ks);
+  }
+  L.e_pot = ep; L.e_kin = ek; L.e_strain = es;
+  // Cumulative terms are stored as totals since the start of the run; the
+  // reference point subtracts what had accumulated before it.
+  L.d_visc = dv - w.ledger_ref_visc;
+  L.d_fric = df - w.ledger_ref_fric;
+  L.w_bnd = wb - w.ledger_ref_w;
+  const double dE = (L.e_pot - L.e_pot0) + (L.e_kin - L.e_kin0) + (L.e_strain - L.e_strain0);
+  L.err_abs = L.w_bnd - (dE + L.d_visc + L.d_fric);
+  const double scale = std::max(std::fabs(L.w_bnd), std::fabs(L.e_pot - L.e_pot0) + std::fabs(L.e_kin - L.e_kin0) +
+                                                        std::fabs(L.e_strain - L.e_strain0) + L.d_visc + L.d_fric);
+  L.err_rel = scale > 0 ? std::fabs(L.err_abs) / scale : 0.0;
+  return L;
+}
+
+void reset_ledger(World& w) {
+  w.ledger_ref_visc = w.ledger_ref_fric = w.ledger_ref_w = 0;
+  evaluate_ledger(w);
+  Ledger& L = w.ledger;
+  w.ledger_ref_visc = L.d_visc;
+  w.ledger_ref_fric = L.d_fric;
+  w.ledger_ref_w = L.w_bnd;
+  L.e_pot0 = L.e_pot; L.e_kin0 = L.e_kin; L.e_strain0 = L.e_strain;
+  L.d_visc = L.d_fric = L.w_bnd = L.err_abs = L.err_rel = 0;
+  w.ledger_set = true;
+}
+
+}  // namespace pilebed

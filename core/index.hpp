@@ -1,0 +1,188 @@
+#pragma once
+// The results index (SPEC §5 "Index"): one SQLite file that every stage appends its run to, and that
+// pilebed-query reads. The schema is results_schema/index.sql (documented in results_schema/index.md);
+// this module is the only code that speaks SQLite, and the connection hides behind an opaque pointer.
+//
+// Concurrency: parallel `make -j` stages each open their own Index on the same file. The file is kept in
+// WAL mode (readers never block the writer), every write is one `BEGIN IMMEDIATE` transaction (a writer
+// takes the lock up front, so it never fails half-way on a lock upgrade), and a lock that stays taken for
+// longer than the busy timeout is reported, not waited on forever. One Index object belongs to one thread.
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace pilebed {
+
+// The schema version this build writes (results_schema/index.md, "Changing the schema").
+inline constexpr int kIndexSchemaVersion = 1;
+
+enum class Stage { fit, deposit, install, cure, load };
+enum class RunStatus { running, ok, failed };
+// The reported pile of a run is `single` (the only pile of a single-pile scene) or `centre`.
+enum class PileRole { single, left, centre, right, other };
+// at_0_1D: at settlement 0.1 D (the design criterion); max: where R_t is largest over the loading.
+enum class CapacityKind { at_0_1D, max };
+
+// Spelled as in the index ('at_0.1D' for CapacityKind::at_0_1D).
+std::string_view to_string(Stage stage);
+std::string_view to_string(RunStatus status);
+std::string_view to_string(PileRole role);
+std::string_view to_string(CapacityKind kind);
+// Throws InputError(source, "stage", ...) for a name that is not a stage.
+Stage stage_from_string(std::string_view name, const std::string& source = "stage");
+
+struct CaseRecord {
+  std::string name;         // single_open | three_open | three_closed | ...
+  std::string scale;        // paper | demo | tiny | ...
+  std::string description;  // kept from the first writer that gave one
+};
+
+// One run of a stage. In every text field, empty means "not known" and is stored as NULL.
+struct RunRecord {
+  std::int64_t run_id = 0;                 // given by the index; ignored by begin_run
+  std::optional<CaseRecord> case_record;   // none for runs every case shares (fit, deposit)
+  Stage stage = Stage::fit;
+  std::optional<std::int64_t> parent_run_id;  // the run whose output this one read
+  std::string input_digest;
+  std::string output_digest;
+  std::string output_path;
+  RunStatus status = RunStatus::running;   // begin_run always starts `running`
+  std::string started_at;                  // ISO-8601 UTC, set by the index
+  std::string ended_at;                    // set by finish_run
+  std::optional<double> wall_time_s;
+  std::optional<std::int64_t> steps;
+  std::optional<int> threads;
+  std::string program_version;
+  std::string git_revision;
+  std::optional<std::int64_t> seed;
+  std::string scene_digest;
+  std::string message;                     // why a run failed
+};
+
+// What finish_run records; empty/none leaves what begin_run stored.
+struct RunResult {
+  std::string output_digest;
+  std::string output_path;
+  std::optional<double> wall_time_s;
+  std::optional<std::int64_t> steps;
+  std::string message;
+};
+
+struct Parameter {
+  std::string name;
+  std::string value;  // as written in the scene or on the command line
+  std::string unit;
+};
+
+struct Metric {
+  std::string name;
+  double value = 0;
+  std::string unit;
+};
+
+// Tip capacity of one pile, N per metre of thickness. R_s = R_fi + W, R_t = (R_p + R_s) + R_fe and
+// R_p + R_s are computed by the index, not given.
+struct Capacity {
+  int pile_index = 0;
+  PileRole role = PileRole::single;
+  CapacityKind kind = CapacityKind::at_0_1D;
+  double settlement_m = 0;
+  double r_p = 0;         // on the tip segments
+  double r_fi = 0;        // on the inner faces
+  double w = 0;           // weight of the soil inside the pipe
+  double r_s_direct = 0;  // force across the tip plane inside the pipe
+  double r_fe = 0;        // on the outer faces within 1 D above the tip
+};
+
+// One sample of the energy ledger, J per metre of thickness (SPEC §2).
+struct LedgerRow {
+  std::int64_t step = 0;
+  double time_s = 0;
+  double e_pot = 0, e_kin = 0, e_strain = 0;   // state at this step
+  double d_visc = 0, d_fric = 0, w_boundary = 0;  // cumulative since the run started
+  double err_abs = 0, err_rel = 0;
+};
+
+// The answer to a query, as text: what a report prints, not what a computation reads.
+struct Table {
+  struct Cell {
+    std::optional<std::string> text;  // nullopt: SQL NULL
+    bool number = false;              // INTEGER or REAL, printed so that it reads back to the same bits
+  };
+  std::vector<std::string> columns;
+  std::vector<std::vector<Cell>> rows;
+};
+
+enum class TableFormat { aligned, csv, json };
+// aligned: columns padded, numbers right-aligned and shown to 6 significant digits (for reading);
+// csv: RFC 4180, NULL as an empty field and the empty string as "";
+// json: an array of objects keyed by column name, numbers unquoted, NULL as null.
+std::string format_table(const Table& table, TableFormat format);
+
+class Index {
+ public:
+  enum class Mode {
+    read_only,   // the file must exist and hold an index of this version
+    read_write,  // created, or migrated to this version, when needed
+  };
+
+  // Throws InputError naming `path` for a missing file (read_only), a file that is not SQLite, an
+  // SQLite file that is not a pilebed index, or an index newer than this build; none of these is
+  // modified.
+  explicit Index(const std::string& path, Mode mode = Mode::read_write, double busy_timeout_s = 30.0);
+  ~Index();
+  Index(const Index&) = delete;
+  Index& operator=(const Index&) = delete;
+
+  const std::string& path() const;
+  int schema_version() const;
+
+  // A write transaction: BEGIN IMMEDIATE when outermost, a savepoint when nested. Rolled back on
+  // destruction unless committed, so an exception leaves the index as it was. Every add_* call runs
+  // inside one; wrap several calls to make them land together or not at all.
+  class Transaction {
+   public:
+    explicit Transaction(Index& index);
+    ~Transaction();
+    Transaction(const Transaction&) = delete;
+    Transaction& operator=(const Transaction&) = delete;
+    void commit();
+
+   private:
+    Index& index_;
+    int depth_;
+    bool open_ = true;
+  };
+
+  // Records a new run, status running; creates its case if new. Returns the run id.
+  std::int64_t begin_run(const RunRecord& run);
+  // status must be ok or failed; the run must be running.
+  void finish_run(std::int64_t run_id, RunStatus status, const RunResult& result = {});
+  void add_parameters(std::int64_t run_id, const std::vector<Parameter>& parameters);
+  void add_capacities(std::int64_t run_id, const std::vector<Capacity>& capacities);
+  void add_metrics(std::int64_t run_id, const std::vector<Metric>& metrics);
+  void add_ledger(std::int64_t run_id, const std::vector<LedgerRow>& rows);
+
+  // The run and its ancestors, the run first, the root (no parent) last.
+  std::vector<RunRecord> lineage(std::int64_t run_id) const;
+  // The newest successful run that wrote a file with this digest: how a stage finds its parent run
+  // from the parent digest recorded in its input checkpoint.
+  std::optional<std::int64_t> find_run_by_output(const std::string& digest) const;
+
+  // One SQL statement; `params` bind to ?1, ?2, ... as text. Bad SQL is an InputError.
+  Table query(std::string_view sql, const std::vector<std::string>& params = {}) const;
+
+  // The schema and migrations compiled into this build (for the tests that hold them to the files in
+  // results_schema/). migration_sql(v) upgrades version v to v + 1.
+  static std::string_view schema_sql();
+  static std::string_view migration_sql(int from_version);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace pilebed
