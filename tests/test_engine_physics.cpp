@@ -23,7 +23,7 @@ ImpactClosedForm impact_closed_form(double k, double c, double meff) {
   auto delta = [&](double t) { return std::exp(-zeta * wn * t) * std::sin(wd * t) / wd; };
   auto ddot = [&](double t) { return std::exp(-zeta * wn * t) * (std::cos(wd * t) - zeta * wn / wd * std::sin(wd * t)); };
   auto force = [&](double t) { return k * delta(t) + c * ddot(t); };
-  double lo = 0.5 * M_PI / wd, hi = M_PI / wd;  // F > 0 at the peak overlap, F < 0 at δ = 0
+  double lo = std::atan2(wd, zeta * wn) / wd, hi = M_PI / wd;  // F > 0 at the peak overlap, F < 0 at δ = 0
   for (int i = 0; i < 200; ++i) {
     const double mid = 0.5 * (lo + hi);
     (force(mid) > 0 ? lo : hi) = mid;
@@ -61,7 +61,7 @@ TEST_P(Impact, DiscDiscRestitutionAndContactTime) {
   std::int64_t in_contact = 0;
   for (int i = 0; i < 20000; ++i) {
     step_once(w);
-    if (w.contacts[0].fx != 0) ++in_contact;
+    if (!w.contacts.empty() && w.contacts[0].fx != 0) ++in_contact;
   }
   const double e = (w.bvx[1] - w.bvx[0]) / v0;
   EXPECT_NEAR(e, cf.restitution, 2e-3 * cf.restitution) << "zeta " << zeta;
@@ -86,7 +86,7 @@ TEST_P(Impact, DiscWallRestitutionAndContactTime) {
   std::int64_t in_contact = 0;
   for (int i = 0; i < 20000; ++i) {
     step_once(w);
-    if (w.contacts[0].fy != 0) ++in_contact;
+    if (!w.contacts.empty() && w.contacts[0].fy != 0) ++in_contact;
   }
   EXPECT_NEAR(w.bvy[0], cf.restitution, 2e-3 * cf.restitution) << "zeta " << zeta;
   EXPECT_NEAR(in_contact * w.params.dt, cf.t_contact, 2e-3 * cf.t_contact);

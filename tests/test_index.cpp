@@ -1,0 +1,582 @@
+// The results index (core/index.hpp): schema, round trips, lineage, the Table 2 views, formatting, and
+// what parallel and killed writers may and may not do to the file.
+#include "core/index.hpp"
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <string>
+
+#include "core/error.hpp"
+
+#ifndef PILEBED_SOURCE_DIR
+#define PILEBED_SOURCE_DIR "."
+#endif
+#ifndef PILEBED_BINARY_DIR
+#define PILEBED_BINARY_DIR "."
+#endif
+
+namespace fs = std::filesystem;
+using namespace pilebed;
+
+namespace {
+
+std::string read_file(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Each test gets its own directory, so that -wal and -shm files of one test never meet another's.
+class IndexTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    static std::atomic<int> counter{0};
+    dir_ = fs::temp_directory_path() /
+           ("pilebed_index_test_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string file(const std::string& name = "index.sqlite") const { return (dir_ / name).string(); }
+
+  fs::path dir_;
+};
+
+std::string cell(const Table& t, std::size_t row, const std::string& column) {
+  for (std::size_t c = 0; c < t.columns.size(); ++c)
+    if (t.columns[c] == column) return t.rows.at(row).at(c).text.value_or("NULL");
+  ADD_FAILURE() << "no column " << column;
+  return {};
+}
+
+double number(const Table& t, std::size_t row, const std::string& column) { return std::stod(cell(t, row, column)); }
+
+std::int64_t count(const Index& ix, const std::string& sql) { return std::stoll(*ix.query(sql).rows.at(0).at(0).text); }
+
+RunRecord run_of(Stage stage, std::optional<std::int64_t> parent, std::optional<CaseRecord> c = std::nullopt) {
+  RunRecord r;
+  r.stage = stage;
+  r.parent_run_id = parent;
+  r.case_record = std::move(c);
+  return r;
+}
+
+CaseRecord case_of(const std::string& name) { return {name, "tiny", ""}; }
+
+// A load run that finished ok with the given reported-pile capacity at 0.1 D.
+std::int64_t add_load(Index& ix, std::int64_t parent, const std::string& case_name, double r_p, double r_fi, double w,
+                      double r_fe, PileRole role) {
+  const auto id = ix.begin_run(run_of(Stage::load, parent, case_of(case_name)));
+  Capacity c;
+  c.pile_index = role == PileRole::single ? 0 : 1;
+  c.role = role;
+  c.kind = CapacityKind::at_0_1D;
+  c.settlement_m = 0.1;
+  c.r_p = r_p;
+  c.r_fi = r_fi;
+  c.w = w;
+  c.r_s_direct = r_fi + w;
+  c.r_fe = r_fe;
+  std::vector<Capacity> caps{c};
+  if (role == PileRole::centre) {  // neighbours must not be mistaken for the reported pile
+    Capacity left = c, right = c;
+    left.pile_index = 0, left.role = PileRole::left, left.r_p *= 3;
+    right.pile_index = 2, right.role = PileRole::right, right.r_p *= 5;
+    caps.push_back(left);
+    caps.push_back(right);
+  }
+  ix.add_capacities(id, caps);
+  ix.finish_run(id, RunStatus::ok);
+  return id;
+}
+
+template <class F>
+void expect_input_error_naming(const std::string& path, F&& f, const std::string& also = {}) {
+  try {
+    f();
+    ADD_FAILURE() << "no InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.file(), path);
+    EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << e.what();
+    if (!also.empty()) {
+      EXPECT_NE(std::string(e.what()).find(also), std::string::npos) << e.what();
+    }
+  }
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------------
+// Schema
+
+TEST(IndexSchema, EmbeddedEqualsFile) {
+  const fs::path sql = fs::path(PILEBED_SOURCE_DIR) / "results_schema" / "index.sql";
+  ASSERT_TRUE(fs::exists(sql)) << sql << " (is PILEBED_SOURCE_DIR the repository root?)";
+  EXPECT_TRUE(Index::schema_sql() == read_file(sql))
+      << "core/index_schema.inc is out of date with results_schema/index.sql; regenerate it with the command "
+         "at the top of core/index_schema.inc";
+}
+
+TEST(IndexSchema, MigrationsMatchFiles) {
+  const fs::path dir = fs::path(PILEBED_SOURCE_DIR) / "results_schema" / "migrations";
+  std::set<std::string> files;
+  if (fs::exists(dir))
+    for (const auto& e : fs::directory_iterator(dir))
+      if (e.path().extension() == ".sql") files.insert(e.path().filename().string());
+  std::set<std::string> expected;
+  for (int v = 1; v < kIndexSchemaVersion; ++v) {
+    const std::string name = std::to_string(v) + "_to_" + std::to_string(v + 1) + ".sql";
+    expected.insert(name);
+    if (fs::exists(dir / name)) {
+      EXPECT_TRUE(Index::migration_sql(v) == read_file(dir / name)) << name;
+    }
+  }
+  EXPECT_EQ(files, expected);
+}
+
+TEST_F(IndexTest, CreatesAVersionedWalIndexOnce) {
+  {
+    Index ix(file());
+    EXPECT_EQ(ix.schema_version(), kIndexSchemaVersion);  // index.sql and kIndexSchemaVersion agree
+    EXPECT_EQ(cell(ix.query("PRAGMA journal_mode"), 0, "journal_mode"), "wal");
+    for (const char* name : {"cases", "runs", "parameters", "capacities", "metrics", "ledger", "schema_version",
+                             "run_beds", "case_capacities", "table2", "group_ratios"})
+      EXPECT_EQ(count(ix, std::string("SELECT count(*) FROM sqlite_master WHERE name = '") + name + "'"), 1) << name;
+  }
+  Index again(file());  // reopening neither fails nor adds a version row
+  EXPECT_EQ(count(again, "SELECT count(*) FROM schema_version"), 1);
+  Index reader(file(), Index::Mode::read_only);
+  EXPECT_EQ(reader.schema_version(), kIndexSchemaVersion);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Round trips
+
+TEST_F(IndexTest, InsertAndReadBack) {
+  Index ix(file());
+  RunRecord r = run_of(Stage::load, std::nullopt, CaseRecord{"single_open", "tiny", "open single pile"});
+  r.input_digest = "sha256:in";
+  r.output_path = "out/loaded.h5";
+  r.threads = 2;
+  r.program_version = "0.1.0";
+  r.git_revision = "abc";
+  r.seed = 42;
+  r.scene_digest = "sha256:scene";
+  const auto id = ix.begin_run(r);
+  ix.add_parameters(id, {{"dt", "1e-5", "s"}, {"rate", "0.3", "m/s"}});
+  ix.add_metrics(id, {{"porosity", 0.21, "-"}, {"energy_err_rel", 1e-4, "-"}});
+  Capacity c;
+  c.role = PileRole::single;
+  c.kind = CapacityKind::max;
+  c.settlement_m = 0.08;
+  c.r_p = 2.5e7, c.r_fi = 2.0e6, c.w = 0.5e6, c.r_s_direct = 2.4e6, c.r_fe = 1.0e5;
+  ix.add_capacities(id, {c});
+  ix.add_ledger(id, {{0, 0.0, 10, 0, 0, 0, 0, 0, 0, 0}, {100, 1e-3, 9, 0.5, 0.25, 0.1, 0.1, 0.0, 0.05, 0.005}});
+  ix.finish_run(id, RunStatus::ok, {"sha256:out", "", 1.5, 1000, ""});
+
+  const auto runs = ix.lineage(id);
+  ASSERT_EQ(runs.size(), 1u);
+  const RunRecord& got = runs[0];
+  EXPECT_EQ(got.run_id, id);
+  ASSERT_TRUE(got.case_record);
+  EXPECT_EQ(got.case_record->name, "single_open");
+  EXPECT_EQ(got.case_record->description, "open single pile");
+  EXPECT_EQ(got.stage, Stage::load);
+  EXPECT_EQ(got.status, RunStatus::ok);
+  EXPECT_EQ(got.input_digest, "sha256:in");
+  EXPECT_EQ(got.output_digest, "sha256:out");
+  EXPECT_EQ(got.output_path, "out/loaded.h5");  // kept: finish_run gave none
+  EXPECT_EQ(got.wall_time_s, 1.5);
+  EXPECT_EQ(got.steps, 1000);
+  EXPECT_EQ(got.threads, 2);
+  EXPECT_EQ(got.seed, 42);
+  EXPECT_EQ(got.scene_digest, "sha256:scene");
+  EXPECT_FALSE(got.started_at.empty());
+  EXPECT_EQ(got.started_at.back(), 'Z');
+  EXPECT_FALSE(got.ended_at.empty());
+
+  const Table cap = ix.query("SELECT kind, role, R_s, R_t, R_p_plus_R_s FROM capacities WHERE run_id = ?1",
+                             {std::to_string(id)});
+  ASSERT_EQ(cap.rows.size(), 1u);
+  EXPECT_EQ(cell(cap, 0, "kind"), "max");
+  EXPECT_EQ(cell(cap, 0, "role"), "single");
+  EXPECT_EQ(number(cap, 0, "R_s"), c.r_fi + c.w);
+  EXPECT_EQ(number(cap, 0, "R_t"), (c.r_p + (c.r_fi + c.w)) + c.r_fe);  // the documented order, to the bit
+  EXPECT_EQ(number(cap, 0, "R_p_plus_R_s"), c.r_p + (c.r_fi + c.w));
+
+  EXPECT_EQ(cell(ix.query("SELECT value FROM parameters WHERE name = 'dt'"), 0, "value"), "1e-5");
+  EXPECT_EQ(number(ix.query("SELECT value FROM metrics WHERE name = 'porosity'"), 0, "value"), 0.21);
+  const Table led = ix.query("SELECT stage, step, err_rel FROM ledger ORDER BY step");
+  ASSERT_EQ(led.rows.size(), 2u);
+  EXPECT_EQ(cell(led, 1, "stage"), "load");  // copied from the run
+  EXPECT_EQ(number(led, 1, "err_rel"), 0.005);
+}
+
+TEST_F(IndexTest, RefusesWhatTheSchemaForbids) {
+  Index ix(file());
+  const auto id = ix.begin_run(run_of(Stage::fit, std::nullopt));
+  expect_input_error_naming(file(), [&] { ix.begin_run(run_of(Stage::deposit, id + 10)); });  // no such parent
+  expect_input_error_naming(file(), [&] { ix.add_metrics(id, {{"m", 1, ""}, {"m", 2, ""}}); });
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM metrics"), 0);  // the whole call or nothing
+  ix.finish_run(id, RunStatus::failed, {"", "", std::nullopt, std::nullopt, "NaN at step 7"});
+  expect_input_error_naming(file(), [&] { ix.finish_run(id, RunStatus::ok); }, "running");
+  expect_input_error_naming(file(), [&] { ix.finish_run(id + 99, RunStatus::ok); });
+  expect_input_error_naming(file(), [&] { ix.lineage(id + 99); });
+  EXPECT_THROW(ix.finish_run(id, RunStatus::running), Error);
+  EXPECT_EQ(ix.lineage(id)[0].message, "NaN at step 7");
+}
+
+TEST_F(IndexTest, TransactionsRollBackUnlessCommitted) {
+  Index ix(file());
+  const auto id = ix.begin_run(run_of(Stage::fit, std::nullopt));
+  try {
+    Index::Transaction tx(ix);
+    ix.add_parameters(id, {{"a", "1", ""}});
+    ix.add_metrics(id, {{"b", 2, ""}});
+    throw std::runtime_error("stage failed");
+  } catch (const std::runtime_error&) {
+  }
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM parameters") + count(ix, "SELECT count(*) FROM metrics"), 0);
+  {
+    Index::Transaction outer(ix);
+    ix.add_parameters(id, {{"kept", "1", ""}});
+    {
+      Index::Transaction inner(ix);
+      ix.add_parameters(id, {{"dropped", "1", ""}});
+    }  // the savepoint alone rolls back
+    outer.commit();
+  }
+  EXPECT_EQ(cell(ix.query("SELECT group_concat(name) AS n FROM parameters"), 0, "n"), "kept");
+}
+
+TEST_F(IndexTest, LineageWalksParentsToTheRoot) {
+  Index ix(file());
+  const auto fit = ix.begin_run(run_of(Stage::fit, std::nullopt));
+  const auto dep = ix.begin_run(run_of(Stage::deposit, fit));
+  const auto ins = ix.begin_run(run_of(Stage::install, dep, case_of("three_open")));
+  const auto cure = ix.begin_run(run_of(Stage::cure, ins, case_of("three_closed")));
+  const auto load = ix.begin_run(run_of(Stage::load, cure, case_of("three_closed")));
+  ix.begin_run(run_of(Stage::cure, ins, case_of("three_open")));  // a sibling branch stays out
+  const auto chain = ix.lineage(load);
+  ASSERT_EQ(chain.size(), 5u);
+  const std::int64_t ids[] = {load, cure, ins, dep, fit};
+  const Stage stages[] = {Stage::load, Stage::cure, Stage::install, Stage::deposit, Stage::fit};
+  for (std::size_t i = 0; i < 5; ++i) {
+    EXPECT_EQ(chain[i].run_id, ids[i]);
+    EXPECT_EQ(chain[i].stage, stages[i]);
+  }
+  EXPECT_FALSE(chain[4].parent_run_id);
+  EXPECT_FALSE(chain[3].case_record);
+  EXPECT_EQ(chain[2].case_record->name, "three_open");
+  EXPECT_EQ(count(ix, "SELECT bed_run_id FROM run_beds WHERE run_id = " + std::to_string(load)), dep);
+}
+
+TEST_F(IndexTest, FindsTheRunThatWroteADigest) {
+  Index ix(file());
+  const auto a = ix.begin_run(run_of(Stage::deposit, std::nullopt));
+  ix.finish_run(a, RunStatus::ok, {"sha256:bed", "bed.h5", 1, 1, ""});
+  const auto b = ix.begin_run(run_of(Stage::deposit, std::nullopt));
+  ix.finish_run(b, RunStatus::failed, {"sha256:bed", "", std::nullopt, std::nullopt, ""});
+  EXPECT_EQ(ix.find_run_by_output("sha256:bed"), a);  // a failed run is nobody's parent
+  EXPECT_FALSE(ix.find_run_by_output("sha256:none"));
+}
+
+// Two beds; study Table 2 magnitudes on the first. Every ratio must come from the single pile on its own
+// bed, a failed or superseded run must not count, and neighbours of the centre pile must not leak in.
+TEST_F(IndexTest, Table2AndGroupRatiosCompareWithinOneBed) {
+  Index ix(file());
+  const auto fit = ix.begin_run(run_of(Stage::fit, std::nullopt));
+  const auto bed1 = ix.begin_run(run_of(Stage::deposit, fit));
+  const auto bed2 = ix.begin_run(run_of(Stage::deposit, fit));
+  auto branch = [&](std::int64_t bed, const std::string& install_case, const std::string& cure_case) {
+    const auto ins = ix.begin_run(run_of(Stage::install, bed, case_of(install_case)));
+    return ix.begin_run(run_of(Stage::cure, ins, case_of(cure_case)));
+  };
+  // bed 1: R_p, R_fi, W, R_fe in N/m
+  add_load(ix, branch(bed1, "single_open", "single_open"), "single_open", 1.0e7, 1.0e6, 1.0e6, 7.0e5,
+           PileRole::single);  // superseded by the rerun below
+  const auto s1 = add_load(ix, branch(bed1, "single_open", "single_open"), "single_open", 25504e3, 2000e3, 870e3,
+                           500e3, PileRole::single);
+  const auto three_cure = branch(bed1, "three_open", "three_open");
+  const auto o1 = add_load(ix, three_cure, "three_open", 21360e3, 1000e3, 503e3, 300e3, PileRole::centre);
+  // the closed case branches off the open row's installation
+  const auto closed_cure =
+      ix.begin_run(run_of(Stage::cure, ix.lineage(three_cure)[1].run_id, case_of("three_closed")));
+  const auto c1 = add_load(ix, closed_cure, "three_closed", 15400e3, 3000e3, 785e3, 200e3, PileRole::centre);
+  const auto failed = ix.begin_run(run_of(Stage::load, closed_cure, case_of("three_closed")));
+  ix.finish_run(failed, RunStatus::failed);
+  // bed 2: a different single pile, and a three_open row
+  const auto s2 = add_load(ix, branch(bed2, "single_open", "single_open"), "single_open", 2e7, 1e6, 1e6, 0,
+                           PileRole::single);
+  const auto o2 = add_load(ix, branch(bed2, "three_open", "three_open"), "three_open", 1e7, 1e6, 0, 0, PileRole::centre);
+
+  const Table t = ix.query("SELECT * FROM table2 ORDER BY bed_run_id, load_run_id");
+  ASSERT_EQ(t.rows.size(), 5u);
+  EXPECT_EQ(cell(t, 0, "load_run_id"), std::to_string(s1));
+  EXPECT_EQ(cell(t, 1, "load_run_id"), std::to_string(o1));
+  EXPECT_EQ(cell(t, 2, "load_run_id"), std::to_string(c1));
+  EXPECT_EQ(cell(t, 3, "load_run_id"), std::to_string(s2));
+  EXPECT_EQ(cell(t, 4, "load_run_id"), std::to_string(o2));
+  EXPECT_EQ(cell(t, 2, "bed_run_id"), std::to_string(bed1));
+  EXPECT_EQ(cell(t, 4, "bed_run_id"), std::to_string(bed2));
+
+  const double single_rs = 2000e3 + 870e3, single_rt = 25504e3 + single_rs;
+  EXPECT_EQ(number(t, 0, "R_t"), single_rt);  // R_p + R_s: no R_fe, as the study's table sums it
+  EXPECT_EQ(number(t, 0, "R_t_ratio"), 1.0);
+  EXPECT_EQ(number(t, 1, "R_p"), 21360e3);  // the centre pile, not its neighbours
+  EXPECT_EQ(number(t, 1, "R_p_ratio"), 21360e3 / 25504e3);
+  EXPECT_EQ(number(t, 1, "R_s_ratio"), (1000e3 + 503e3) / single_rs);
+  EXPECT_EQ(number(t, 2, "R_t_ratio"), (15400e3 + (3000e3 + 785e3)) / single_rt);
+  EXPECT_NEAR(number(t, 2, "R_t_ratio"), 0.68, 0.01);  // the study's trend
+  EXPECT_EQ(number(t, 4, "R_t_ratio"), (1e7 + 1e6) / (2e7 + 2e6));  // bed 2's own single pile
+
+  const Table g = ix.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
+  ASSERT_EQ(g.rows.size(), 2u);
+  EXPECT_EQ(number(g, 0, "three_open_R_t_ratio"), ((21360e3 + 1503e3) + 300e3) / ((25504e3 + single_rs) + 500e3));
+  EXPECT_EQ(number(g, 0, "three_closed_R_p_plus_R_s_ratio"), number(t, 2, "R_t_ratio"));
+  EXPECT_EQ(cell(g, 1, "three_closed_run_id"), "NULL");
+  EXPECT_EQ(cell(g, 1, "three_closed_R_t_ratio"), "NULL");
+  EXPECT_EQ(number(g, 1, "three_open_R_t_ratio"), 1.1e7 / 2.2e7);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Queries and formatting
+
+TEST_F(IndexTest, QueryRefusesBadSqlAndWritesWhenReadOnly) {
+  { Index ix(file()); }
+  Index ro(file(), Index::Mode::read_only);
+  expect_input_error_naming(file(), [&] { ro.query("SELEC 1"); }, "sql");
+  expect_input_error_naming(file(), [&] { ro.query("SELECT 1; SELECT 2"); }, "one SQL statement");
+  expect_input_error_naming(file(), [&] { ro.query("DELETE FROM runs"); });
+  expect_input_error_naming(file(), [&] { ro.begin_run(run_of(Stage::fit, std::nullopt)); }, "read-only");
+  EXPECT_EQ(ro.query("SELECT 1 AS one; -- trailing comment\n").rows.size(), 1u);
+}
+
+TEST(IndexFormat, CsvQuotesOnlyWhatNeedsIt) {
+  Table t;
+  t.columns = {"name", "value", "note"};
+  t.rows = {{{"a,b", false}, {"1.5", true}, {std::nullopt, false}},
+            {{"say \"hi\"", false}, {"-2", true}, {"", false}},
+            {{"two\nlines", false}, {"1e+20", true}, {"plain", false}}};
+  EXPECT_EQ(format_table(t, TableFormat::csv),
+            "name,value,note\n"
+            "\"a,b\",1.5,\n"
+            "\"say \"\"hi\"\"\",-2,\"\"\n"
+            "\"two\nlines\",1e+20,plain\n");
+}
+
+TEST(IndexFormat, JsonKeepsNumbersAndNulls) {
+  Table t;
+  t.columns = {"case", "R_t", "ratio"};
+  t.rows = {{{"single_open", false}, {"28374000", true}, {"1", true}},
+            {{"tab\there \"q\" \\", false}, {"inf", true}, {std::nullopt, false}}};
+  EXPECT_EQ(format_table(t, TableFormat::json),
+            "[\n"
+            "  {\"case\": \"single_open\", \"R_t\": 28374000, \"ratio\": 1},\n"
+            "  {\"case\": \"tab\\there \\\"q\\\" \\\\\", \"R_t\": \"inf\", \"ratio\": null}\n"
+            "]\n");
+  EXPECT_EQ(format_table(Table{{"a"}, {}}, TableFormat::json), "[]\n");
+}
+
+TEST(IndexFormat, AlignedPadsAndRounds) {
+  Table t;
+  t.columns = {"case", "R_t", "ratio"};
+  t.rows = {{{"single_open", false}, {"28374000", true}, {"1", true}},
+            {{"three_closed", false}, {"23000123.456", true}, {"0.8114176685675722", true}},
+            {{"φ", false}, {std::nullopt, false}, {"1e-07", true}}};
+  EXPECT_EQ(format_table(t, TableFormat::aligned),
+            "case               R_t     ratio\n"
+            "------------  --------  --------\n"
+            "single_open   28374000         1\n"
+            "three_closed  23000123  0.811418\n"
+            "φ                          1e-07\n");
+}
+
+TEST_F(IndexTest, QueryPrintsRealsThatReadBackExactly) {
+  Index ix(file());
+  const Table t = ix.query("SELECT 0.1 + 0.2 AS x, 7 AS n, 'txt' AS s, NULL AS z");
+  EXPECT_EQ(std::stod(cell(t, 0, "x")), 0.1 + 0.2);
+  EXPECT_TRUE(t.rows[0][0].number);
+  EXPECT_TRUE(t.rows[0][1].number);
+  EXPECT_FALSE(t.rows[0][2].number);
+  EXPECT_FALSE(t.rows[0][3].text);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Refusals that leave the file alone
+
+TEST_F(IndexTest, RefusesAFileThatIsNotSqlite) {
+  const std::string path = file("notes.txt");
+  std::string junk;
+  for (int i = 0; i < 200; ++i) junk += "this is not a database, line " + std::to_string(i) + "\n";
+  std::ofstream(path, std::ios::binary) << junk;
+  expect_input_error_naming(path, [&] { Index ix(path); }, "not a database");
+  expect_input_error_naming(path, [&] { Index ix(path, Index::Mode::read_only); }, "not a database");
+  EXPECT_EQ(read_file(path), junk);
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir_), fs::directory_iterator()), 1);  // no -wal, -shm, -journal
+}
+
+TEST_F(IndexTest, RefusesANewerSchemaAndAForeignDatabase) {
+  {
+    Index ix(file());
+    ix.begin_run(run_of(Stage::fit, std::nullopt));
+    ix.query("INSERT INTO schema_version (version) VALUES (" + std::to_string(kIndexSchemaVersion + 1) + ")");
+  }
+  const std::string before = read_file(file());
+  expect_input_error_naming(file(), [&] { Index ix(file()); }, "version " + std::to_string(kIndexSchemaVersion + 1));
+  expect_input_error_naming(file(), [&] { Index ix(file(), Index::Mode::read_only); }, "newer");
+  EXPECT_EQ(read_file(file()), before);
+
+  const std::string other = file("other.sqlite");
+  {
+    Index ix(other);
+    ix.query("DROP TABLE schema_version");
+  }
+  expect_input_error_naming(other, [&] { Index ix(other); }, "schema_version");
+}
+
+TEST_F(IndexTest, ReadingAMissingIndexCreatesNothing) {
+  expect_input_error_naming(file(), [&] { Index ix(file(), Index::Mode::read_only); }, "no such file");
+  EXPECT_FALSE(fs::exists(file()));
+}
+
+TEST_F(IndexTest, ALockHeldTooLongIsReportedAndChangesNothing) {
+  Index holder(file());
+  Index waiter(file(), Index::Mode::read_write, 0.2);
+  Index::Transaction tx(holder);
+  holder.begin_run(run_of(Stage::fit, std::nullopt));
+  expect_input_error_naming(file(), [&] { waiter.begin_run(run_of(Stage::fit, std::nullopt)); }, "locked");
+  EXPECT_EQ(count(waiter, "SELECT count(*) FROM runs"), 0);  // readers are not blocked, and see no half
+  tx.commit();
+  EXPECT_EQ(count(waiter, "SELECT count(*) FROM runs"), 1);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Many processes
+
+// Eight processes open a file that does not exist yet, all at once, and each commits 200 transactions;
+// every row must land, and the schema must have been made exactly once.
+TEST_F(IndexTest, ParallelWritersLoseNoRow) {
+  constexpr int kWriters = 8, kTransactions = 200;
+  std::vector<pid_t> pids;
+  for (int w = 0; w < kWriters; ++w) {
+    const pid_t pid = ::fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      int rc = 0;
+      try {
+        Index ix(file());
+        for (int i = 0; i < kTransactions; ++i) {
+          RunRecord r = run_of(Stage::load, std::nullopt, case_of("case_" + std::to_string(w % 3)));
+          r.seed = w * 1000 + i;
+          const auto id = ix.begin_run(r);
+          ix.add_parameters(id, {{"writer", std::to_string(w), ""}});
+        }
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "writer %d: %s\n", w, e.what());
+        rc = 1;
+      }
+      ::_exit(rc);
+    }
+    pids.push_back(pid);
+  }
+  for (pid_t pid : pids) {
+    int status = 0;
+    ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  }
+  Index ix(file());
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM runs"), kWriters * kTransactions);
+  EXPECT_EQ(count(ix, "SELECT count(DISTINCT seed) FROM runs"), kWriters * kTransactions);
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM parameters"), kWriters * kTransactions);
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM cases"), 3);
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM schema_version"), 1);
+  EXPECT_EQ(cell(ix.query("PRAGMA integrity_check"), 0, "integrity_check"), "ok");
+}
+
+// A writer killed inside its transaction must leave a sound file with everything committed before it,
+// nothing of its own, and the lock free for the next writer.
+TEST_F(IndexTest, AWriterKilledMidTransactionLeavesTheRestIntact) {
+  {
+    Index ix(file());
+    for (int i = 0; i < 20; ++i) ix.add_metrics(ix.begin_run(run_of(Stage::fit, std::nullopt)), {{"m", 1.0 * i, ""}});
+  }
+  int ready[2];
+  ASSERT_EQ(::pipe(ready), 0);
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    ::close(ready[0]);
+    try {
+      Index ix(file());
+      Index::Transaction tx(ix);
+      for (int i = 0; i < 500; ++i) {
+        const auto id = ix.begin_run(run_of(Stage::deposit, 1));
+        ix.add_metrics(id, {{"doomed", 0, ""}});
+      }
+      (void)!::write(ready[1], "x", 1);
+      ::pause();
+    } catch (...) {
+    }
+    ::_exit(1);
+  }
+  ::close(ready[1]);
+  char c = 0;
+  ASSERT_EQ(::read(ready[0], &c, 1), 1);
+  ::close(ready[0]);
+  ::kill(pid, SIGKILL);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFSIGNALED(status));
+
+  Index ix(file(), Index::Mode::read_write, 5.0);
+  EXPECT_EQ(cell(ix.query("PRAGMA integrity_check"), 0, "integrity_check"), "ok");
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM runs"), 20);
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM metrics WHERE name = 'm'"), 20);
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM metrics WHERE name = 'doomed'"), 0);
+  const auto id = ix.begin_run(run_of(Stage::fit, std::nullopt));
+  EXPECT_GT(id, 20);
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM runs"), 21);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// pilebed-query, where the build made it
+
+TEST_F(IndexTest, QueryToolExitCodes) {
+  const fs::path tool = fs::path(PILEBED_BINARY_DIR) / "pilebed-query";
+  if (!fs::exists(tool)) GTEST_SKIP() << tool << " not built";
+  {
+    Index ix(file());
+    const auto id = ix.begin_run(run_of(Stage::fit, std::nullopt));
+    ix.finish_run(id, RunStatus::ok);
+  }
+  auto run = [&](const std::string& args) {
+    const std::string cmd = "'" + tool.string() + "' " + args + " > '" + file("out.txt") + "' 2> '" + file("err.txt") + "'";
+    const int status = std::system(cmd.c_str());
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  };
+  EXPECT_EQ(run("--index '" + file() + "' runs --format csv"), 0);
+  EXPECT_NE(read_file(file("out.txt")).find("fit"), std::string::npos);
+  EXPECT_EQ(run("--index '" + file() + "' lineage 1 --format json"), 0);
+  EXPECT_EQ(run("--index '" + file() + "' table2"), 0);
+  EXPECT_EQ(run("--index '" + file() + "' ratios"), 0);
+  EXPECT_EQ(run("--index '" + file() + "' sql 'SELECT count(*) AS n FROM runs' --format csv"), 0);
+  EXPECT_EQ(read_file(file("out.txt")), "n\n1\n");
+  EXPECT_EQ(run("--index '" + file("missing.sqlite") + "' runs"), 2);
+  EXPECT_NE(read_file(file("err.txt")).find(file("missing.sqlite")), std::string::npos);
+  EXPECT_FALSE(fs::exists(file("missing.sqlite")));
+  EXPECT_EQ(run("--index '" + file() + "' sql 'DELETE FROM runs'"), 2);
+  EXPECT_EQ(run("--index '" + file() + "' lineage 99"), 2);
+  EXPECT_EQ(run("--index '" + file() + "' nonsense"), 2);
+  EXPECT_EQ(run("--version"), 0);
+}
