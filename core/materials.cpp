@@ -402,7 +402,7 @@ std::string format_table1_comparison(const std::vector<Material>& derived, const
 
   auto join = [](const std::vector<std::pair<std::string, std::string>>& v) {
     std::string s;
-    for (const auto& [layer, qs] : v) s += (s.empty() ? "" : "; ") + layer + " " + qs;
+    for (const auto& [layer, names] : v) s += (s.empty() ? "" : "; ") + layer + " " + names;
     return s.empty() ? std::string("(none)") : s;
   };
   o << "\nReproduced: " << join(reproduced) << "\nNot reproduced: " << join(not_reproduced) << "\n";

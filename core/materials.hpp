@@ -140,6 +140,8 @@ class MaterialTable {
   const ContactParams& pair(int a, int b) const {
     return pairs_[static_cast<std::size_t>(a) * materials_.size() + static_cast<std::size_t>(b)];
   }
+  // The dense row-major N×N array behind pair(), e.g. for World::set_materials(t.size(), t.pair_array()).
+  const std::vector<ContactParams>& pair_array() const { return pairs_; }
   // Sets (a, b) and (b, a). Throws InputError for an unknown id/name or invalid parameters.
   void set_pair(int a, int b, const ContactParams& p);
   void set_pair(std::string_view a, std::string_view b, const ContactParams& p);

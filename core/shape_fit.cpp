@@ -231,9 +231,11 @@ struct Best {
 // the globality the greedier strategy gives up.
 Best differential_evolution(Counter& f, const std::vector<std::vector<double>>& init,
                             const std::vector<double>& lo, const std::vector<double>& hi,
-                            int generations, double tol, std::mt19937_64& g) {
+                            int generations, double tol, std::mt19937_64& g,
+                            const std::function<void(std::vector<double>&)>& canon) {
   const std::size_t np = init.size(), dim = lo.size();
   std::vector<std::vector<double>> pop = init, trial(np, std::vector<double>(dim));
+  for (auto& x : pop) canon(x);
   std::vector<double> fit(np), ftrial(np);
   for (std::size_t i = 0; i < np; ++i) fit[i] = f(pop[i]);
   std::vector<std::size_t> order(np);
@@ -260,6 +262,7 @@ Best differential_evolution(Counter& f, const std::vector<std::vector<double>>& 
         if (v > hi[j]) v = 0.5 * (hi[j] + pop[i][j]);
         trial[i][j] = v;
       }
+      canon(trial[i]);
     }
     for (std::size_t i = 0; i < np; ++i) ftrial[i] = f(trial[i]);
     for (std::size_t i = 0; i < np; ++i)
@@ -479,6 +482,14 @@ ShapeFit fit_shape(const Outline& o, const FitOptions& opt) {
   const std::vector<double> hi2{hi.x(), hi.y(), hi.x(), hi.y(), rmax, rmax};
   const std::vector<double> step1{0.05, 0.05, 0.05}, step2(6, 0.05);
 
+  // Every two-disc optimum has a twin with the discs swapped. Left alone, DE
+  // holds both labellings and its difference vectors between twins point
+  // nowhere useful; ordering the discs by x (the normalised major axis) before
+  // every evaluation leaves one labelling, and with it one copy of each basin.
+  const auto no_canon = [](std::vector<double>&) {};
+  const auto canon2 = [](std::vector<double>& x) {
+    if (x[2] < x[0]) std::swap(x[0], x[2]), std::swap(x[1], x[3]), std::swap(x[4], x[5]);
+  };
   Best best1, best2;
   for (int rs = 0; rs < opt.restarts; ++rs) {
     std::mt19937_64 g(mix_seed(opt.seed, static_cast<std::uint64_t>(rs)));
@@ -495,13 +506,17 @@ ShapeFit fit_shape(const Outline& o, const FitOptions& opt) {
       const Vec c1 = sample_inside(poly, lo, hi, g), c2 = sample_inside(poly, lo, hi, g);
       x = {c1.x(), c1.y(), c2.x(), c2.y(), 0.2 + 0.8 * uniform01(g), 0.2 + 0.8 * uniform01(g)};
     }
-    Best b1 = differential_evolution(f1, init1, lo1, hi1, opt.max_generations, opt.de_tolerance, g);
-    b1 = nelder_mead(f1, b1, step1, opt.polish_rounds, opt.polish_iterations);
+    Best b1 = differential_evolution(f1, init1, lo1, hi1, opt.max_generations, opt.de_tolerance, g, no_canon);
     if (b1.f < best1.f) best1 = b1;
-    Best b2 = differential_evolution(f2, init2, lo2, hi2, opt.max_generations, opt.de_tolerance, g);
-    b2 = nelder_mead(f2, b2, step2, opt.polish_rounds, opt.polish_iterations);
+    Best b2 = differential_evolution(f2, init2, lo2, hi2, opt.max_generations, opt.de_tolerance, g, canon2);
     if (b2.f < best2.f) best2 = b2;
   }
+  // Only the winner is polished: DE stops on a collapsed population, i.e.
+  // within ~sqrt(de_tolerance) of the bottom of its basin, so polishing a
+  // losing basin cannot overtake the winner by more than ~de_tolerance, and
+  // the evaluations are better spent on more restarts.
+  best1 = nelder_mead(f1, best1, step1, opt.polish_rounds, opt.polish_iterations);
+  best2 = nelder_mead(f2, best2, step2, opt.polish_rounds, opt.polish_iterations);
   // The two-disc family contains every one-disc shape (nested or coincident
   // discs), so its optimum can never be worse; if the search fell short of
   // that, start one more polish from the one-disc fit with a tiny second disc.

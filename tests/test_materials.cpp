@@ -186,6 +186,9 @@ TEST(MaterialTable, WallGovernsAgainstSoilAndBoundaryAgainstAll) {
   expect_same(t.pair(bd, s), t.material(bd).p);
   expect_same(t.pair(p, bd), t.material(bd).p);
   for (int i = 0; i < t.size(); ++i) expect_same(t.pair(i, i), t.material(i).p);
+  ASSERT_EQ(t.pair_array().size(), 16u);
+  for (int i = 0; i < t.size(); ++i)
+    for (int j = 0; j < t.size(); ++j) expect_same(t.pair_array()[i * 4 + j], t.pair(j, i));
 }
 
 TEST(MaterialTable, TwoSoilsSeriesSpringsMeanDampingSmallerFriction) {

@@ -1,0 +1,223 @@
+// Engine invariants: Newton III, cell grid = brute force, re-sort and thread
+// count change no bit, the energy ledger closes, guards stop bad runs.
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+
+#include "core/error.hpp"
+#include "scenes.hpp"
+
+using namespace pilebed;
+using namespace pilebed::testing;
+
+namespace {
+
+const ContactParams kBearing = law(6.9e8, 1.2e8, 480, 200, std::tan(23 * M_PI / 180));
+
+// Body state by stable id, as raw bits.
+std::vector<double> state_by_id(const World& w) {
+  std::vector<double> s;
+  for (std::size_t id = 0; id < w.body_slot.size(); ++id) {
+    const int b = w.body_slot[id];
+    for (double v : {w.bx[b], w.by[b], w.bth[b], w.bc[b], w.bs[b], w.bvx[b], w.bvy[b], w.bw[b], w.bfx[b], w.bfy[b], w.btq[b]})
+      s.push_back(v);
+  }
+  return s;
+}
+
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+World dense(bool clumps, unsigned seed = 7) { return dense_bed(30, 30, 0.04, 0.05, 2640, kBearing, 1e-5, clumps, seed); }
+
+// Adds a kinematic pile wall (one capsule) moving down into the bed.
+void add_moving_wall(World& w, double x, double ytop, double len, double vy) {
+  const int body = w.add_body(BodyKind::Kinematic, x, ytop, 0, 0, 0, {}, {}, {}, {});
+  Segment s;
+  s.body = body;
+  s.ax = 0; s.ay = 0; s.bx = 0; s.by = -len;
+  s.half_t = 0.011;
+  s.mat = 0;
+  s.pile = 0;
+  w.add_segment(s);
+  w.bvy[w.body_slot[body]] = vy;
+}
+
+}  // namespace
+
+TEST(NewtonIII, ContactForcesCancelAndCarryNoNetTorque) {
+  World w = dense(true);
+  w.planes.clear();  // only soil–soil contacts: internal forces
+  w.params.gy = 0;
+  advance(w, 200);
+  double fx = 0, fy = 0, tq = 0, fabs_sum = 0, tabs_sum = 0;
+  for (std::size_t b = 0; b < w.n_bodies(); ++b) {
+    fx += w.bfx[b]; fy += w.bfy[b];
+    tq += w.btq[b] + (w.bx[b] * w.bfy[b] - w.by[b] * w.bfx[b]);
+    fabs_sum += std::hypot(w.bfx[b], w.bfy[b]);
+    tabs_sum += std::fabs(w.btq[b]) + std::fabs(w.bx[b] * w.bfy[b] - w.by[b] * w.bfx[b]);
+  }
+  ASSERT_GT(fabs_sum, 0);
+  EXPECT_LT(std::hypot(fx, fy), 1e-12 * fabs_sum);
+  EXPECT_LT(std::fabs(tq), 1e-12 * tabs_sum);
+  // Per contact: a and b receive equal and opposite forces, and the torques
+  // about the contact point vanish (the force acts at one point).
+  for (std::size_t k = 0; k < w.n_cc; ++k) {
+    const ContactGeometry g = contact_geometry(w, k);
+    if (!g.touching) continue;
+    const Contact& c = w.contacts[k];
+    const ElemHot &a = w.el[c.a], &b = w.el[c.b];
+    const double ta = (g.px - a.x) * c.fy - (g.py - a.y) * c.fx;
+    const double tb = (g.px - b.x) * (-c.fy) - (g.py - b.y) * (-c.fx);
+    EXPECT_NEAR(ta, c.ta, 1e-9 * (std::fabs(c.ta) + 1e-6));
+    EXPECT_NEAR(tb, c.tb, 1e-9 * (std::fabs(c.tb) + 1e-6));
+  }
+}
+
+TEST(CellGrid, ContactSetEqualsBruteForce) {
+  for (unsigned seed : {1u, 2u, 3u, 4u}) {
+    World w = dense(seed % 2 == 0, seed);
+    add_moving_wall(w, 0.7, 3.7, 1.0, -20.0);
+    // A few fixed boundary circles of a larger radius, as in the chamber.
+    for (int i = 0; i < 10; ++i) add_disc(w, -0.16, 0.125 + 0.25 * i, 0.125, 2640, BodyKind::Fixed);
+    prepare(w);
+    for (int round = 0; round < 5; ++round) {
+      EXPECT_EQ(touching_keys(w), brute_force_touching(w)) << "seed " << seed << " round " << round;
+      advance(w, 300);
+    }
+  }
+}
+
+TEST(Resort, ChangesNoBit) {
+  World a = dense(true), b = dense(true);
+  a.params.resort_every = 0;
+  b.params.resort_every = 1;  // re-sort at every rebuild
+  add_moving_wall(a, 0.7, 3.7, 1.0, -20.0);
+  add_moving_wall(b, 0.7, 3.7, 1.0, -20.0);
+  prepare(b);
+  resort_bodies(b);  // and once more up front, so the slot orders surely differ
+  advance(a, 2000);
+  advance(b, 2000);
+  ASSERT_GT(b.n_rebuilds, 2);
+  EXPECT_TRUE(same_bits(state_by_id(a), state_by_id(b)));
+  EXPECT_EQ(std::memcmp(&a.ledger, &b.ledger, sizeof(Ledger)), 0);
+}
+
+TEST(Threads, OneAndTwoThreadsGiveIdenticalBits) {
+  std::vector<double> s1, s2;
+  Ledger l1, l2;
+  for (int t : {1, 2}) {
+    omp_set_num_threads(t);
+    World w = dense(true);
+    add_moving_wall(w, 0.7, 3.7, 1.0, -20.0);
+    advance(w, 2000);
+    evaluate_ledger(w);
+    (t == 1 ? s1 : s2) = state_by_id(w);
+    (t == 1 ? l1 : l2) = w.ledger;
+  }
+  omp_set_num_threads(2);
+  ASSERT_NE(l1.w_bnd, 0.0);  // the wall reached the bed: walls are part of the comparison
+  EXPECT_TRUE(same_bits(s1, s2));
+  EXPECT_EQ(std::memcmp(&l1, &l2, sizeof(Ledger)), 0);
+}
+
+TEST(Energy, ElasticFrictionlessBedConservesEnergy) {
+  World w = dense_bed(20, 20, 0.04, 0.05, 2640, law(6.9e8, 1.2e8, 0, 0, 0), 1e-5, true);
+  prepare(w);
+  const Ledger L0 = evaluate_ledger(w);
+  const double E0 = L0.e_pot + L0.e_kin + L0.e_strain;
+  const double scale = L0.e_kin + L0.e_strain;  // the energy that moves around
+  double worst = 0;
+  for (int i = 0; i < 100; ++i) {
+    advance(w, 1000);
+    const Ledger& L = evaluate_ledger(w);
+    worst = std::max(worst, std::fabs(L.e_pot + L.e_kin + L.e_strain - E0));
+    EXPECT_EQ(L.d_visc, 0.0);
+    EXPECT_EQ(L.d_fric, 0.0);
+  }
+  EXPECT_LT(worst / scale, 0.01) << "drift " << worst << " J of " << scale << " J";
+}
+
+TEST(Energy, LedgerClosesForADissipativeBedSettling) {
+  World w = dense(true);
+  prepare(w);
+  reset_ledger(w);
+  advance(w, 20000);
+  const Ledger& L = evaluate_ledger(w);
+  EXPECT_GT(L.d_fric, 0);
+  EXPECT_GT(L.d_visc, 0);
+  EXPECT_LT(L.err_rel, 0.01) << "err " << L.err_abs << " J";
+}
+
+TEST(Energy, LedgerClosesForADiscGrazingAMovingWall) {
+  // A disc meets a wall sliding past it at a shallow angle: friction, the
+  // wall's work and the disc's kinetic energy must balance.
+  World w = one_material(kBearing, 1e-6);
+  w.params.gy = 0;
+  add_disc(w, 0.0, 0.1, 0.05, 2640);
+  const int wall = w.add_body(BodyKind::Kinematic, -1.0, 0.0, 0, 0, 0, {}, {}, {}, {});
+  Segment s;
+  s.body = wall; s.ax = 0; s.ay = 0; s.bx = 2.0; s.by = 0; s.half_t = 0.011; s.mat = 0;
+  w.add_segment(s);
+  w.bvx[w.body_slot[wall]] = 3.0;   // the wall slides along itself
+  w.bvy[w.body_slot[wall]] = 0.05;  // and closes in slowly: a shallow approach
+  w.bvx[0] = -0.5;
+  w.bvy[0] = -0.2;
+  prepare(w);
+  reset_ledger(w);
+  advance(w, 200000);
+  const Ledger& L = evaluate_ledger(w);
+  ASSERT_GT(std::fabs(L.w_bnd), 0);
+  EXPECT_GT(L.d_fric, 0);
+  EXPECT_LT(L.err_rel, 0.01) << "W " << L.w_bnd << " dEkin " << L.e_kin - L.e_kin0 << " Dv " << L.d_visc
+                             << " Df " << L.d_fric << " err " << L.err_abs;
+}
+
+TEST(Guards, TimeStepAboveCriticalIsRefusedWithBothNumbers) {
+  World w = dense(true);
+  const CriticalStep cs = critical_dt(w);
+  w.params.dt = cs.dt_crit;  // stable in theory, above the safety fraction
+  try {
+    prepare(w);
+    FAIL() << "expected a refusal";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("exceeds"), std::string::npos) << m;
+    EXPECT_NE(m.find("critical step"), std::string::npos) << m;
+  }
+  w.params.allow_unstable_dt = true;  // the explicit override
+  EXPECT_NO_THROW(prepare(w));
+}
+
+TEST(Guards, ExplosiveOverlapIsReportedNotTurnedIntoNaN) {
+  World w = one_material(law(1e5, 1e5, 0, 0, 0.3), 1e-4);
+  w.params.gy = 0;
+  add_disc(w, 0, 0, 0.05, 2640);
+  add_disc(w, 0.11, 0, 0.05, 2640);
+  w.bvx[1] = -200;  // far too fast for this soft spring and step
+  w.params.allow_unstable_dt = true;
+  try {
+    advance(w, 1000);
+    FAIL() << "expected a SimulationError";
+  } catch (const SimulationError& e) {
+    EXPECT_NE(std::string(e.what()).find("overlap"), std::string::npos) << e.what();
+    EXPECT_GE(e.body(), 0);
+  }
+  for (double v : state_by_id(w)) EXPECT_TRUE(std::isfinite(v));
+}
+
+TEST(Guards, NonFiniteStateStopsTheRunNamingTheBody) {
+  World w = dense(false);
+  w.bvx[w.body_slot[17]] = std::nan("");
+  w.params.guard_every = 10;
+  try {
+    advance(w, 100);
+    FAIL() << "expected a SimulationError";
+  } catch (const SimulationError& e) {
+    EXPECT_NE(std::string(e.what()).find("non-finite"), std::string::npos) << e.what();
+  }
+}
