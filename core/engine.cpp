@@ -39,46 +39,40 @@ inline void rotate(double& c, double& s, double phi) {
 
 // ---- phases -------------------------------------------------------------------
 
-void kick(World& w, double h, bool drift) {
-  const double dt = w.params.dt, gx = w.params.gx, gy = w.params.gy;
-  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
-#pragma omp parallel for schedule(static)
-  for (std::int64_t b = 0; b < nb; ++b) {
-    if (w.bkind[b] == BodyKind::Dynamic) {
-      const double im = 1.0 / w.bm[b];
-      w.bvx[b] += h * (w.bfx[b] * im + gx);
-      w.bvy[b] += h * (w.bfy[b] * im + gy);
-      w.bw[b] += h * w.btq[b] / w.bI[b];
-      if (drift) {
-        w.bx[b] += dt * w.bvx[b];
-        w.by[b] += dt * w.bvy[b];
-        const double phi = dt * w.bw[b];
-        w.bth[b] += phi;
-        rotate(w.bc[b], w.bs[b], phi);
-      }
-    } else if (drift && w.bkind[b] == BodyKind::Kinematic) {
-      w.bx[b] += dt * w.bvx[b];
-      w.by[b] += dt * w.bvy[b];
-    }
-  }
-}
-
-// Element world state from the bodies; returns the largest element displacement
-// since the last rebuild (max is exact, so any thread count agrees).
-double sync_and_skin(World& w) {
+// First half-kick, drift, and the element world state that follows, in one
+// pass over the bodies (the body's lines are in cache once). Returns the largest
+// element displacement since the last rebuild (max is exact: any thread count agrees).
+double kick_drift_sync(World& w) {
+  const double dt = w.params.dt, h = 0.5 * dt, gx = w.params.gx, gy = w.params.gy;
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   double dmax2 = 0;
 #pragma omp parallel for schedule(static) reduction(max : dmax2)
   for (std::int64_t b = 0; b < nb; ++b) {
-    const double c = w.bc[b], s = w.bs[b];
+    const BodyKind kind = w.bkind[b];
+    if (kind == BodyKind::Dynamic) {
+      w.bvx[b] += h * (w.bfx[b] * w.binvm[b] + gx);
+      w.bvy[b] += h * (w.bfy[b] * w.binvm[b] + gy);
+      w.bw[b] += h * (w.btq[b] * w.binvI[b]);
+      w.bx[b] += dt * w.bvx[b];
+      w.by[b] += dt * w.bvy[b];
+      const double phi = dt * w.bw[b];
+      w.bth[b] += phi;
+      rotate(w.bc[b], w.bs[b], phi);
+    } else if (kind == BodyKind::Kinematic) {
+      w.bx[b] += dt * w.bvx[b];
+      w.by[b] += dt * w.bvy[b];
+    } else {
+      continue;  // fixed: nothing moves
+    }
+    const double c = w.bc[b], s = w.bs[b], x = w.bx[b], y = w.by[b], vx = w.bvx[b], vy = w.bvy[b], om = w.bw[b];
     for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
       const double rx = c * w.elx[k] - s * w.ely[k], ry = s * w.elx[k] + c * w.ely[k];
       ElemHot& e = w.el[k];
-      e.x = w.bx[b] + rx;
-      e.y = w.by[b] + ry;
-      e.vx = w.bvx[b] - w.bw[b] * ry;
-      e.vy = w.bvy[b] + w.bw[b] * rx;
-      e.w = w.bw[b];
+      e.x = x + rx;
+      e.y = y + ry;
+      e.vx = vx - om * ry;
+      e.vy = vy + om * rx;
+      e.w = om;
       const double dx = e.x - w.xref[k], dy = e.y - w.yref[k];
       dmax2 = std::max(dmax2, dx * dx + dy * dy);
     }
@@ -86,13 +80,20 @@ double sync_and_skin(World& w) {
   double vk = 0;
   for (std::int64_t b = 0; b < nb; ++b)
     if (w.bkind[b] == BodyKind::Kinematic) vk = std::max(vk, std::hypot(w.bvx[b], w.bvy[b]));
-  w.seg_ref_disp += vk * w.params.dt;
+  w.seg_ref_disp += vk * dt;
   for (Segment& sg : w.segs) {
     const int b = w.body_slot[sg.body];
     sg.wax = w.bx[b] + sg.ax; sg.way = w.by[b] + sg.ay;
     sg.wbx = w.bx[b] + sg.bx; sg.wby = w.by[b] + sg.by;
   }
   return std::sqrt(dmax2);
+}
+
+inline void separated(Contact& c, ContactForce& f, double ks) {
+  // Whatever the tangential spring still held is released on separation.
+  if (c.fs != 0) c.d_fric += c.fs * c.fs / (2 * ks);
+  c.fs = 0;
+  f = ContactForce{};
 }
 
 // Contact forces: every contact on its own, so threads never share a write.
@@ -103,11 +104,12 @@ bool compute_forces(World& w, double dt_hist) {
   const std::int64_t ncs = static_cast<std::int64_t>(w.n_cs);
   const std::int64_t ncp = static_cast<std::int64_t>(w.n_cp);
   Contact* C = w.contacts.data();
+  ContactForce* F = w.cforce.data();
   const ElemHot* E = w.el.data();
   int bad = 0;
 
-  // FLOPs per touching element–element pair ≈ 90 and one sqrt; the loop streams
-  // the contact array (80 B) and reads two 64-byte element lines.
+  // Per touching element–element pair: ≈70 flops, one sqrt, one division; the
+  // loop streams contacts (40 B) and forces (32 B) and reads two element lines.
 #pragma omp parallel for schedule(static) reduction(| : bad)
   for (std::int64_t k = 0; k < ncc; ++k) {
     Contact& c = C[k];
@@ -117,12 +119,7 @@ bool compute_forces(World& w, double dt_hist) {
     const double rs = ea.r + eb.r;
     const double d2 = dx * dx + dy * dy;
     if (d2 >= rs * rs) {
-      if (c.fx != 0 || c.fy != 0 || c.fsx != 0 || c.fsy != 0) {
-        // Whatever the tangential spring still held is released on separation.
-        if (c.fsx != 0 || c.fsy != 0)
-          c.d_fric += (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * w.pair(ea.mat, eb.mat).ks);
-        c.fsx = c.fsy = c.fx = c.fy = c.ta = c.tb = 0;
-      }
+      if (c.fs != 0 || F[k].fx != 0 || F[k].fy != 0) separated(c, F[k], w.pair(ea.mat, eb.mat).ks);
       continue;
     }
     const double d = std::sqrt(d2);
@@ -133,15 +130,14 @@ bool compute_forces(World& w, double dt_hist) {
     // Contact-point velocities: v + ω × r, with r = +arm_a n for a and −arm_b n for b.
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
     const double vbx = eb.vx + eb.w * arm_b * ny, vby = eb.vy - eb.w * arm_b * nx;
-    const ContactParams& p = w.pair(ea.mat, eb.mat);
-    apply_contact_law(p, nx, ny, delta, vbx - vax, vby - vay, dt_hist, c);
-    const double cross = nx * c.fy - ny * c.fx;
-    c.ta = arm_a * cross;
-    c.tb = arm_b * cross;
+    const double ft = apply_contact_law(w.pair(ea.mat, eb.mat), nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[k]);
+    F[k].ta = arm_a * ft;
+    F[k].tb = arm_b * ft;
     if (ea.driven | eb.driven) {
       // Work done on the system by a driven body: its contact force on the other
       // side times its own contact-point velocity.
-      const double pw = (eb.driven ? c.fx * vbx + c.fy * vby : 0.0) - (ea.driven ? c.fx * vax + c.fy * vay : 0.0);
+      const double pw = (eb.driven ? F[k].fx * vbx + F[k].fy * vby : 0.0) -
+                        (ea.driven ? F[k].fx * vax + F[k].fy * vay : 0.0);
       c.w_bnd += pw * dt_hist;
     }
     bad |= delta > ratio * std::min(ea.r, eb.r);
@@ -149,8 +145,8 @@ bool compute_forces(World& w, double dt_hist) {
 
   // Element–wall (capsule) contacts: few, but the same law.
 #pragma omp parallel for schedule(static) reduction(| : bad)
-  for (std::int64_t q = 0; q < ncs; ++q) {
-    Contact& c = C[ncc + q];
+  for (std::int64_t q = ncc; q < ncc + ncs; ++q) {
+    Contact& c = C[q];
     const ElemHot& ea = E[c.a];
     const Segment& sg = w.segs[c.b];
     const double ex = sg.wbx - sg.wax, ey = sg.wby - sg.way;
@@ -161,9 +157,7 @@ bool compute_forces(World& w, double dt_hist) {
     const double rs = ea.r + sg.half_t;
     const double d2 = dx * dx + dy * dy;
     if (d2 >= rs * rs || !(d2 > 0)) {
-      if (c.fsx != 0 || c.fsy != 0)
-        c.d_fric += (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * w.pair(ea.mat, sg.mat).ks);
-      c.fsx = c.fsy = c.fx = c.fy = c.ta = c.tb = 0;
+      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], w.pair(ea.mat, sg.mat).ks);
       continue;
     }
     const double d = std::sqrt(d2);
@@ -173,42 +167,42 @@ bool compute_forces(World& w, double dt_hist) {
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
     const int ob = w.body_slot[sg.body];
     const double vbx = w.bvx[ob], vby = w.bvy[ob];  // walls translate only
-    apply_contact_law(w.pair(ea.mat, sg.mat), nx, ny, delta, vbx - vax, vby - vay, dt_hist, c);
-    c.ta = arm_a * (nx * c.fy - ny * c.fx);
-    c.tb = 0;
-    c.w_bnd += (c.fx * vbx + c.fy * vby) * dt_hist;
+    const double ft = apply_contact_law(w.pair(ea.mat, sg.mat), nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[q]);
+    F[q].ta = arm_a * ft;
+    F[q].tb = 0;
+    c.w_bnd += (F[q].fx * vbx + F[q].fy * vby) * dt_hist;
     bad |= delta > ratio * ea.r;
   }
 
   // Element–plane contacts.
-  for (std::int64_t q = 0; q < ncp; ++q) {
-    Contact& c = C[ncc + ncs + q];
+  for (std::int64_t q = ncc + ncs; q < ncc + ncs + ncp; ++q) {
+    Contact& c = C[q];
     const ElemHot& ea = E[c.a];
     const Plane& pl = w.planes[c.b];
     const double dist = (ea.x - pl.px) * pl.nx + (ea.y - pl.py) * pl.ny;
     if (dist >= ea.r) {
-      if (c.fsx != 0 || c.fsy != 0)
-        c.d_fric += (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * w.pair(ea.mat, pl.mat).ks);
-      c.fsx = c.fsy = c.fx = c.fy = c.ta = c.tb = 0;
+      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], w.pair(ea.mat, pl.mat).ks);
       continue;
     }
     const double nx = -pl.nx, ny = -pl.ny;
     const double delta = ea.r - dist;
     const double arm_a = ea.r - 0.5 * delta;
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
-    apply_contact_law(w.pair(ea.mat, pl.mat), nx, ny, delta, -vax, -vay, dt_hist, c);
-    c.ta = arm_a * (nx * c.fy - ny * c.fx);
-    c.tb = 0;
+    const double ft = apply_contact_law(w.pair(ea.mat, pl.mat), nx, ny, delta, -vax, -vay, dt_hist, c, F[q]);
+    F[q].ta = arm_a * ft;
+    F[q].tb = 0;
     bad |= delta > ratio * ea.r;
   }
   return bad != 0;
 }
 
 // Per body: its elements in local order, each element's contacts in partner-id
-// order. The order of every floating-point sum is fixed by stable ids alone.
-void gather(World& w) {
+// order, so the order of every floating-point sum is fixed by stable ids alone;
+// then (kick_h > 0) the second half-kick, while the body is in cache.
+void gather_kick(World& w, double kick_h) {
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
-  const Contact* C = w.contacts.data();
+  const ContactForce* F = w.cforce.data();
+  const double gx = w.params.gx, gy = w.params.gy;
 #pragma omp parallel for schedule(static)
   for (std::int64_t b = 0; b < nb; ++b) {
     if (w.bkind[b] != BodyKind::Dynamic) continue;
@@ -217,9 +211,13 @@ void gather(World& w) {
       double ex = 0, ey = 0, et = 0;
       for (int q = w.adj_begin[k]; q < w.adj_begin[k + 1]; ++q) {
         const std::int32_t ent = w.adj[q];
-        const Contact& c = C[ent >> 1];
-        if (ent & 1) { ex -= c.fx; ey -= c.fy; et += c.tb; }
-        else { ex += c.fx; ey += c.fy; et += c.ta; }
+        const ContactForce& f = F[ent >> 1];
+        // Side b receives −F (negation is exact) and its own torque: a select,
+        // not a branch, since the side is random.
+        const double sign = (ent & 1) ? -1.0 : 1.0;
+        ex += sign * f.fx;
+        ey += sign * f.fy;
+        et += (ent & 1) ? f.tb : f.ta;
       }
       const double rx = w.el[k].x - w.bx[b], ry = w.el[k].y - w.by[b];
       fx += ex;
@@ -229,6 +227,11 @@ void gather(World& w) {
     w.bfx[b] = fx;
     w.bfy[b] = fy;
     w.btq[b] = tq;
+    if (kick_h > 0) {
+      w.bvx[b] += kick_h * (fx * w.binvm[b] + gx);
+      w.bvy[b] += kick_h * (fy * w.binvm[b] + gy);
+      w.bw[b] += kick_h * (tq * w.binvI[b]);
+    }
   }
 }
 
@@ -294,7 +297,7 @@ void prepare(World& w) {
     w.sync_elements();
     // An evaluation at fixed state: forces for the first half-kick, no history advance.
     if (compute_forces(w, 0.0)) report_overlap(w);
-    gather(w);
+    gather_kick(w, 0.0);
     w.forces_valid = true;
   }
   if (!w.ledger_set) reset_ledger(w);
@@ -302,12 +305,10 @@ void prepare(World& w) {
 
 void step_once(World& w) {
   const double dt = w.params.dt;
-  kick(w, 0.5 * dt, true);
-  const double dmax = sync_and_skin(w);
+  const double dmax = kick_drift_sync(w);
   if (!w.list_valid || dmax + std::max(dmax, w.seg_ref_disp) > w.params.skin) rebuild_contacts(w);
   const bool bad = compute_forces(w, dt);
-  gather(w);
-  kick(w, 0.5 * dt, false);
+  gather_kick(w, 0.5 * dt);
   ++w.step;
   w.time += dt;
   if (bad) report_overlap(w);
@@ -393,7 +394,7 @@ const Ledger& evaluate_ledger(World& w) {
     const std::size_t kk = static_cast<std::size_t>(k);
     const int mb = kk < w.n_cc ? w.el[c.b].mat : kk < w.n_cc + w.n_cs ? w.segs[c.b].mat : w.planes[c.b].mat;
     const ContactParams& p = w.pair(w.el[c.a].mat, mb);
-    es += 0.5 * p.kn * g.overlap * g.overlap + (c.fsx * c.fsx + c.fsy * c.fsy) / (2 * p.ks);
+    es += 0.5 * p.kn * g.overlap * g.overlap + c.fs * c.fs / (2 * p.ks);
   }
   L.e_pot = ep; L.e_kin = ek; L.e_strain = es;
   // Cumulative terms are stored as totals since the start of the run; the

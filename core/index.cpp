@@ -320,11 +320,14 @@ void Connection::check_version(int version) const {
 
 // Every refusal happens before the first write, so a file that is refused is left as it was.
 void Connection::open() {
-  if (mode == Mode::read_only) {
-    std::error_code ec;
-    if (!std::filesystem::exists(path, ec))
-      throw InputError(path, "file", "an existing pilebed index", "no such file");
-  }
+  std::error_code ec;
+  const auto kind = std::filesystem::status(path, ec).type();
+  if (kind == std::filesystem::file_type::none)
+    throw InputError(path, "file", "a path this process may look at", ec.message());
+  if (mode == Mode::read_only && kind == std::filesystem::file_type::not_found)
+    throw InputError(path, "file", "an existing pilebed index", "no such file");
+  if (kind != std::filesystem::file_type::not_found && kind != std::filesystem::file_type::regular)
+    throw InputError(path, "file", "an SQLite index file", "something that is not a regular file");
   const int flags = (mode == Mode::read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE) |
                     SQLITE_OPEN_NOMUTEX;
   const int rc = sqlite3_open_v2(path.c_str(), &db, flags, nullptr);
@@ -615,6 +618,10 @@ Table Index::query(std::string_view sql, const std::vector<std::string>& params)
     sqlite3_finalize(next);
     if (more) throw bad_sql("one SQL statement", "more than one");
   }
+  // A read-only connection already refuses writes to the index; this also refuses those that write
+  // elsewhere (VACUUM INTO, ATTACH of a new file).
+  if (impl_->mode == Mode::read_only && !sqlite3_stmt_readonly(stmt.get()))
+    throw bad_sql("a statement that only reads (the index is open read-only)", "one that writes");
   for (std::size_t i = 0; i < params.size(); ++i) {
     rc = sqlite3_bind_text(stmt.get(), static_cast<int>(i + 1), params[i].data(), static_cast<int>(params[i].size()),
                            SQLITE_TRANSIENT);
@@ -788,12 +795,17 @@ std::string format_table(const Table& t, TableFormat format) {
     case TableFormat::aligned: return format_aligned(t);
     case TableFormat::csv: {
       std::string out;
-      for (std::size_t c = 0; c < t.columns.size(); ++c)
-        out += (c ? "," : "") + csv_field({t.columns[c], false});
-      out += "\n";
+      for (std::size_t c = 0; c < t.columns.size(); ++c) {
+        if (c) out += ',';
+        out += csv_field({t.columns[c], false});
+      }
+      out += '\n';
       for (const auto& row : t.rows) {
-        for (std::size_t c = 0; c < row.size(); ++c) out += (c ? "," : "") + csv_field(row[c]);
-        out += "\n";
+        for (std::size_t c = 0; c < row.size(); ++c) {
+          if (c) out += ',';
+          out += csv_field(row[c]);
+        }
+        out += '\n';
       }
       return out;
     }
@@ -802,8 +814,12 @@ std::string format_table(const Table& t, TableFormat format) {
       std::string out = "[\n";
       for (std::size_t r = 0; r < t.rows.size(); ++r) {
         out += "  {";
-        for (std::size_t c = 0; c < t.columns.size() && c < t.rows[r].size(); ++c)
-          out += (c ? ", " : "") + json_string(t.columns[c]) + ": " + json_value(t.rows[r][c]);
+        for (std::size_t c = 0; c < t.columns.size() && c < t.rows[r].size(); ++c) {
+          if (c) out += ", ";
+          out += json_string(t.columns[c]);
+          out += ": ";
+          out += json_value(t.rows[r][c]);
+        }
         out += r + 1 < t.rows.size() ? "},\n" : "}\n";
       }
       return out + "]\n";

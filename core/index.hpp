@@ -6,7 +6,8 @@
 // Concurrency: parallel `make -j` stages each open their own Index on the same file. The file is kept in
 // WAL mode (readers never block the writer), every write is one `BEGIN IMMEDIATE` transaction (a writer
 // takes the lock up front, so it never fails half-way on a lock upgrade), and a lock that stays taken for
-// longer than the busy timeout is reported, not waited on forever. One Index object belongs to one thread.
+// longer than the busy timeout is reported, not waited on forever. One Index object belongs to one thread,
+// and to one process: open a new one after fork().
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -172,7 +173,9 @@ class Index {
   // from the parent digest recorded in its input checkpoint.
   std::optional<std::int64_t> find_run_by_output(const std::string& digest) const;
 
-  // One SQL statement; `params` bind to ?1, ?2, ... as text. Bad SQL is an InputError.
+  // One SQL statement; `params` bind to ?1, ?2, ... as text. Bad SQL is an InputError, and so is a
+  // statement that writes when the index is open read-only. Meant for reading: a write made through it
+  // (read_write mode) bypasses the checks of the add_* calls.
   Table query(std::string_view sql, const std::vector<std::string>& params = {}) const;
 
   // The schema and migrations compiled into this build (for the tests that hold them to the files in

@@ -10,7 +10,8 @@ R"pilebed_sql(-- pilebed results index, schema version 1. Documented in results_
 -- transaction, by core/index.cpp (which embeds a copy: core/index_schema.inc, checked against this file
 -- by tests/test_index.cpp). Connection settings (WAL, busy timeout, foreign keys) live in the code, not
 -- here, because they are not stored in the file or cannot change inside a transaction.
--- Changing anything here means a new schema version: see "Changing the schema" in index.md.
+-- Any change a reader or writer could notice is a new schema version: see "Changing the schema" in
+-- index.md. Any change at all needs core/index_schema.inc regenerated (the command is at its top).
 --
 -- Units: SI; forces and resistances are per metre of out-of-plane thickness (N/m), energies J/m.
 -- Times are ISO-8601 UTC text, e.g. 2024-05-01T12:00:00.000Z.

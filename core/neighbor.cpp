@@ -195,6 +195,7 @@ void install(World& w, std::vector<Contact>&& fresh, std::vector<std::uint64_t>&
              std::size_t ncs, std::size_t ncp) {
   std::vector<std::int32_t> nord = key_order(keys);
   const std::vector<std::int32_t>& oord = w.corder;
+  std::vector<ContactForce> fresh_force(fresh.size());
   std::size_t io = 0, in = 0;
   while (io < oord.size() || in < nord.size()) {
     const bool has_o = io < oord.size(), has_n = in < nord.size();
@@ -211,12 +212,14 @@ void install(World& w, std::vector<Contact>&& fresh, std::vector<std::uint64_t>&
     } else {
       const Contact& c = w.contacts[oord[io]];
       Contact& d = fresh[nord[in]];
-      d.fsx = c.fsx; d.fsy = c.fsy; d.fx = c.fx; d.fy = c.fy; d.ta = c.ta; d.tb = c.tb;
+      d.fs = c.fs;
       d.d_visc = c.d_visc; d.d_fric = c.d_fric; d.w_bnd = c.w_bnd;
+      fresh_force[nord[in]] = w.cforce[oord[io]];
       ++io; ++in;
     }
   }
   w.contacts = std::move(fresh);
+  w.cforce = std::move(fresh_force);
   w.ckey = std::move(keys);
   w.corder = std::move(nord);
   w.n_cc = ncc; w.n_cs = ncs; w.n_cp = ncp;
@@ -269,7 +272,7 @@ void resort_bodies(World& w) {
   }
   permute(W.bx); permute(W.by); permute(W.bth); permute(W.bc); permute(W.bs);
   permute(W.bvx); permute(W.bvy); permute(W.bw); permute(W.bfx); permute(W.bfy); permute(W.btq);
-  permute(W.bm); permute(W.bI); permute(W.bkind); permute(W.bid); permute(W.belemn); permute(W.bpile);
+  permute(W.bm); permute(W.bI); permute(W.binvm); permute(W.binvI); permute(W.bkind); permute(W.bid); permute(W.belemn); permute(W.bpile);
   W.belem0 = std::move(e0);
   W.el = std::move(el2); W.elx = std::move(lx2); W.ely = std::move(ly2);
   W.xref = std::move(xr2); W.yref = std::move(yr2); W.eid = std::move(eid2); W.ebody = std::move(eb2);
@@ -306,7 +309,7 @@ void restore_contacts(World& w, const std::vector<ContactRecord>& records) {
   std::vector<std::uint64_t> keys;
   std::size_t ncc, ncs, ncp;
   build_candidates(w, w.xref, w.yref, w.seg_refx, w.seg_refy, fresh, keys, ncc, ncs, ncp);
-  w.contacts.clear(); w.ckey.clear(); w.corder.clear();
+  w.contacts.clear(); w.cforce.clear(); w.ckey.clear(); w.corder.clear();
   // Install against an empty list, then attach the saved books by key.
   install(w, std::move(fresh), std::move(keys), ncc, ncs, ncp);
   std::size_t r = 0;
@@ -315,8 +318,9 @@ void restore_contacts(World& w, const std::vector<ContactRecord>& records) {
     if (r < records.size() && records[r].key == w.ckey[k]) {
       const ContactRecord& s = records[r];
       Contact& c = w.contacts[k];
-      c.fsx = s.fsx; c.fsy = s.fsy; c.fx = s.fx; c.fy = s.fy; c.ta = s.ta; c.tb = s.tb;
+      c.fs = s.fs;
       c.d_visc = s.d_visc; c.d_fric = s.d_fric; c.w_bnd = s.w_bnd;
+      w.cforce[k] = ContactForce{s.fx, s.fy, s.ta, s.tb};
     }
   }
   for (std::size_t i = 1; i < records.size(); ++i)

@@ -71,6 +71,12 @@ std::vector<double> radial_spectrum(const Outline& o, const Eigen::Vector2d& cen
 // outlines), every other n from the power law D_n = D2 (n/2)^-decay; each grain
 // scales each D_n by an independent log-normal factor of log-standard-deviation
 // `spread` and mean 1 (so the mean spectrum is the requested one).
+// Calibration check on the 49 `sand` grains of R's shapes package (radial
+// spectrum about the centroid): mean D2, D3, D8 = 0.155, 0.074, 0.0117, the law
+// within 10% for n = 4..9 (D5, D6 of the data 10% above it), and the
+// per-grain standard deviation of ln D_n 0.56–0.67 for n = 2..8 — hence the
+// default spread 0.6 (a fixed-amplitude generator gives grains more alike,
+// and easier to fit, than real sand).
 // Grain k draws from its own std::mt19937_64 seeded by mix_seed(seed, k), so
 // grain k is the same whatever `count` is. Vertices are at equal θ around the
 // origin, so radial_spectrum(o, origin, N, vertices) returns the drawn D_n to
@@ -85,7 +91,7 @@ struct OutlineGenSpec {
   double r0 = 1.0;
   double d2 = 0.155, d3 = 0.074, d8 = 0.012;
   double decay = 1.9;
-  double spread = 0.25;
+  double spread = 0.6;
   std::uint64_t seed = 20240601;
 };
 // Mean amplitudes D[0..N] the spec asks for (D[0] = D[1] = 0).

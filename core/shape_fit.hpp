@@ -102,17 +102,19 @@ struct FitQuality {
   double element_sum_excess = 0;  // (A_sum - A_union) / A_union: what the element-sum convention over-counts
 };
 
-// Differential evolution (DE/rand/1/bin, dithered F) from `restarts`
-// independent populations, each polished by restarted Nelder–Mead; the best of
-// all wins. The budget below fits a 50-vertex outline in ~0.1 s (see the test
-// for the measured IoU against budget). Deterministic for a seed: every random
-// draw comes from mt19937_64 streams keyed on (seed, restart).
+// Differential evolution (DE/current-to-pbest/1/bin) from `restarts`
+// independent populations; the best result is polished by restarted
+// Nelder–Mead. Deterministic for a seed: every draw comes from mt19937_64
+// streams keyed on (seed, restart). Budget (measured on the 49 `sand` grains,
+// 50 vertices each, against a 16-restart reference): the defaults miss the
+// best basin in about 1 of 300 grain fits, costing < 1e-4 in mean IoU, at
+// ~23k objective evaluations (~30 ms) per grain; 2 restarts of 40 miss 1 in 30.
 struct FitOptions {
   std::uint64_t seed = 1;
-  int population = 40;       // DE population (6 unknowns)
-  int max_generations = 200;
-  int restarts = 2;
-  double de_tolerance = 1e-9;  // stop DE when max-min of 1-IoU in the population is below
+  int population = 20;         // DE population for the two-disc fit (half for one disc)
+  int max_generations = 120;
+  int restarts = 6;
+  double de_tolerance = 1e-9;  // stop DE when max - min of 1 - IoU in the population is below
   int polish_rounds = 4;       // Nelder–Mead restarts from the incumbent
   int polish_iterations = 400; // per round
 };

@@ -36,6 +36,8 @@ int World::add_body(BodyKind kind, double x, double y, double theta, double mass
   bvx.push_back(0); bvy.push_back(0); bw.push_back(0);
   bfx.push_back(0); bfy.push_back(0); btq.push_back(0);
   bm.push_back(mass); bI.push_back(inertia);
+  binvm.push_back(kind == BodyKind::Dynamic ? 1.0 / mass : 0.0);
+  binvI.push_back(kind == BodyKind::Dynamic ? 1.0 / inertia : 0.0);
   bkind.push_back(kind);
   bid.push_back(id);
   belem0.push_back(static_cast<std::int32_t>(el.size()));
@@ -117,7 +119,8 @@ std::vector<ContactRecord> World::contact_records() const {
   out.reserve(contacts.size());
   for (std::int32_t k : corder) {
     const Contact& c = contacts[k];
-    out.push_back({ckey[k], c.fsx, c.fsy, c.fx, c.fy, c.ta, c.tb, c.d_visc, c.d_fric, c.w_bnd});
+    const ContactForce& f = cforce[k];
+    out.push_back({ckey[k], c.fs, f.fx, f.fy, f.ta, f.tb, c.d_visc, c.d_fric, c.w_bnd});
   }
   return out;
 }

@@ -75,21 +75,31 @@ struct Plane {
 
 // One candidate pair of the Verlet list, with its history and its books.
 // `a` is an element slot; `b` an element slot, a segment index or a plane index
-// depending on the range the contact lives in (World::cc/cs/cp ranges).
+// depending on the range the contact lives in (World::n_cc/n_cs/n_cp ranges).
+//
+// In 2D the tangent of a contact is t = (-n_y, n_x), one direction, so the
+// tangential spring is a signed scalar along t: "rotating the spring with the
+// normal" is then exact and free (a 3D-style projection and rescale of a vector
+// gives the same result at the cost of a sqrt and a division per contact).
 struct Contact {
   std::int32_t a = 0, b = 0;
-  double fsx = 0, fsy = 0;  // tangential spring force on a (history), N
-  double fx = 0, fy = 0;    // total force on a from b this step, N
-  double ta = 0, tb = 0;    // torque on a, on b, about their element centres, N·m
-  double d_visc = 0;        // cumulative viscous dissipation of this contact, J
-  double d_fric = 0;        // cumulative friction dissipation, J
-  double w_bnd = 0;         // cumulative work done on the system through this contact by a driven body, J
+  double fs = 0;       // tangential spring force on a along t (history), N
+  double d_visc = 0;   // cumulative viscous dissipation of this contact, J
+  double d_fric = 0;   // cumulative friction dissipation, J
+  double w_bnd = 0;    // cumulative work done on the system through this contact by a driven body, J
+};
+
+// This step's force of a contact: kept apart from the history and the books so
+// that the gather, which reads only these, streams 32 bytes a contact.
+struct ContactForce {
+  double fx = 0, fy = 0;  // total force on a from b, N
+  double ta = 0, tb = 0;  // torque on a, on b, about their element centres, N·m
 };
 
 // A contact as a checkpoint stores it: by key, not by slot.
 struct ContactRecord {
   std::uint64_t key = 0;
-  double fsx = 0, fsy = 0, fx = 0, fy = 0, ta = 0, tb = 0, d_visc = 0, d_fric = 0, w_bnd = 0;
+  double fs = 0, fx = 0, fy = 0, ta = 0, tb = 0, d_visc = 0, d_fric = 0, w_bnd = 0;
 };
 
 // Keys: the global id space puts elements first, then segments, then planes, so
@@ -137,6 +147,7 @@ class World {
   std::vector<double> bvx, bvy, bw;   // velocity, spin
   std::vector<double> bfx, bfy, btq;  // gathered contact force and torque (no gravity)
   std::vector<double> bm, bI;         // mass (kg per m thickness), polar moment (kg·m²)
+  std::vector<double> binvm, binvI;   // their inverses (0 for non-dynamic bodies): the kick multiplies
   std::vector<BodyKind> bkind;
   std::vector<std::int32_t> bid;      // stable id of each slot
   std::vector<std::int32_t> belem0, belemn;  // element slot range
@@ -157,6 +168,7 @@ class World {
 
   // ---- contacts --------------------------------------------------------------
   std::vector<Contact> contacts;      // [0,n_cc) element–element, [n_cc,n_cc+n_cs) element–segment, rest element–plane
+  std::vector<ContactForce> cforce;   // parallel to contacts
   std::size_t n_cc = 0, n_cs = 0, n_cp = 0;
   // Per element, its contacts as (contact index << 1 | side b), in partner-id order.
   std::vector<std::int32_t> adj_begin;  // n_elem + 1

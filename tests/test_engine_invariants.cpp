@@ -69,8 +69,9 @@ TEST(NewtonIII, ContactForcesCancelAndCarryNoNetTorque) {
   for (std::size_t k = 0; k < w.n_cc; ++k) {
     const ContactGeometry g = contact_geometry(w, k);
     if (!g.touching) continue;
-    const Contact& c = w.contacts[k];
-    const ElemHot &a = w.el[c.a], &b = w.el[c.b];
+    const Contact& c0 = w.contacts[k];
+    const ContactForce& c = w.cforce[k];
+    const ElemHot &a = w.el[c0.a], &b = w.el[c0.b];
     const double ta = (g.px - a.x) * c.fy - (g.py - a.y) * c.fx;
     const double tb = (g.px - b.x) * (-c.fy) - (g.py - b.y) * (-c.fx);
     EXPECT_NEAR(ta, c.ta, 1e-9 * (std::fabs(c.ta) + 1e-6));

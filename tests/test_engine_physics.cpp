@@ -61,7 +61,7 @@ TEST_P(Impact, DiscDiscRestitutionAndContactTime) {
   std::int64_t in_contact = 0;
   for (int i = 0; i < 20000; ++i) {
     step_once(w);
-    if (!w.contacts.empty() && w.contacts[0].fx != 0) ++in_contact;
+    if (!w.contacts.empty() && w.cforce[0].fx != 0) ++in_contact;
   }
   const double e = (w.bvx[1] - w.bvx[0]) / v0;
   EXPECT_NEAR(e, cf.restitution, 2e-3 * cf.restitution) << "zeta " << zeta;
@@ -86,7 +86,7 @@ TEST_P(Impact, DiscWallRestitutionAndContactTime) {
   std::int64_t in_contact = 0;
   for (int i = 0; i < 20000; ++i) {
     step_once(w);
-    if (!w.contacts.empty() && w.contacts[0].fy != 0) ++in_contact;
+    if (!w.contacts.empty() && w.cforce[0].fy != 0) ++in_contact;
   }
   EXPECT_NEAR(w.bvy[0], cf.restitution, 2e-3 * cf.restitution) << "zeta " << zeta;
   EXPECT_NEAR(in_contact * w.params.dt, cf.t_contact, 2e-3 * cf.t_contact);
@@ -105,7 +105,7 @@ TEST(StaticWeight, FloorCarriesTheColumn) {
   w.add_plane({0, 0, 0, 0, 1, 0});
   advance(w, 200000);
   double floor = 0;
-  for (std::size_t k2 = w.n_cc + w.n_cs; k2 < w.contacts.size(); ++k2) floor += w.contacts[k2].fy;
+  for (std::size_t k2 = w.n_cc + w.n_cs; k2 < w.contacts.size(); ++k2) floor += w.cforce[k2].fy;
   EXPECT_NEAR(floor / total, 1.0, 1e-4);
 }
 

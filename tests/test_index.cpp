@@ -358,6 +358,8 @@ TEST_F(IndexTest, QueryRefusesBadSqlAndWritesWhenReadOnly) {
   expect_input_error_naming(file(), [&] { ro.query("SELEC 1"); }, "sql");
   expect_input_error_naming(file(), [&] { ro.query("SELECT 1; SELECT 2"); }, "one SQL statement");
   expect_input_error_naming(file(), [&] { ro.query("DELETE FROM runs"); });
+  expect_input_error_naming(file(), [&] { ro.query("VACUUM INTO '" + file("copy.sqlite") + "'"); }, "only reads");
+  EXPECT_FALSE(fs::exists(file("copy.sqlite")));
   expect_input_error_naming(file(), [&] { ro.begin_run(run_of(Stage::fit, std::nullopt)); }, "read-only");
   EXPECT_EQ(ro.query("SELECT 1 AS one; -- trailing comment\n").rows.size(), 1u);
 }
@@ -479,8 +481,10 @@ TEST_F(IndexTest, ParallelWritersLoseNoRow) {
         for (int i = 0; i < kTransactions; ++i) {
           RunRecord r = run_of(Stage::load, std::nullopt, case_of("case_" + std::to_string(w % 3)));
           r.seed = w * 1000 + i;
+          Index::Transaction tx(ix);  // one transaction: the run and its parameter land together
           const auto id = ix.begin_run(r);
           ix.add_parameters(id, {{"writer", std::to_string(w), ""}});
+          tx.commit();
         }
       } catch (const std::exception& e) {
         std::fprintf(stderr, "writer %d: %s\n", w, e.what());
