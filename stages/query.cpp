@@ -1,0 +1,133 @@
+// pilebed-query: read the results index (SPEC §5; tables and views in results_schema/index.md).
+// Never creates or changes the index: it is opened read-only, so `sql` cannot write either.
+#include <CLI/CLI.hpp>
+
+#include <charconv>
+#include <cstdint>
+#include <iostream>
+#include <string>
+
+#include "core/error.hpp"
+#include "core/index.hpp"
+#include "pilebed/version.hpp"
+
+namespace {
+
+using pilebed::Table;
+
+Table::Cell text(const std::string& s) {
+  return s.empty() ? Table::Cell{} : Table::Cell{s, false};
+}
+// Shortest text that reads back to the same value, as Index::query prints numbers.
+template <class T>
+Table::Cell number(const std::optional<T>& v) {
+  if (!v) return {};
+  char buf[32];
+  const auto r = std::to_chars(buf, buf + sizeof buf, *v);
+  return Table::Cell{std::string(buf, r.ptr), true};
+}
+
+Table lineage_table(const std::vector<pilebed::RunRecord>& runs) {
+  Table t;
+  t.columns = {"run_id", "stage", "case_name", "scale", "parent_run_id", "status", "started_at", "ended_at",
+               "wall_time_s", "steps", "threads", "seed", "git_revision", "input_digest", "output_digest",
+               "output_path", "message"};
+  for (const auto& r : runs) {
+    t.rows.push_back({number(std::optional<std::int64_t>(r.run_id)), text(std::string(to_string(r.stage))),
+                      text(r.case_record ? r.case_record->name : ""), text(r.case_record ? r.case_record->scale : ""),
+                      number(r.parent_run_id), text(std::string(to_string(r.status))), text(r.started_at),
+                      text(r.ended_at), number(r.wall_time_s), number(r.steps), number(r.threads), number(r.seed),
+                      text(r.git_revision), text(r.input_digest), text(r.output_digest), text(r.output_path),
+                      text(r.message)});
+  }
+  return t;
+}
+
+// Cases in the order of the study's Table 2 columns, others after them by name.
+constexpr const char* kCaseOrder =
+    "CASE case_name WHEN 'single_open' THEN 0 WHEN 'three_open' THEN 1 WHEN 'three_closed' THEN 2 ELSE 3 END, "
+    "case_name";
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace pilebed;
+  CLI::App app{"Query the pilebed results index: runs, lineage, the study's Table 2 and group ratios.",
+               "pilebed-query"};
+  app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
+  app.failure_message([](const CLI::App*, const CLI::Error& e) {
+    return "pilebed-query: " + std::string(e.what()) + " (see --help)\n";
+  });
+  std::string index_path, format = "table";
+  app.add_option("--index", index_path, "SQLite results index to read (never created)")->required();
+  app.add_option("--format", format, "table (aligned, numbers rounded for reading) | csv | json (every digit)")
+      ->check(CLI::IsMember({"table", "csv", "json"}));
+  app.require_subcommand(0, 1);  // "none" is reported below, after an unknown word has been named
+  app.fallthrough();  // --index and --format may follow the subcommand
+
+  std::string stage, case_name, status;
+  auto* runs = app.add_subcommand("runs", "runs, oldest first");
+  runs->add_option("--stage", stage, "only this stage (fit, deposit, install, cure, load)");
+  runs->add_option("--case", case_name, "only this case (e.g. single_open)");
+  runs->add_option("--status", status, "only this status (running, ok, failed)");
+  auto* cases = app.add_subcommand("cases", "cases with their number of runs");
+  std::int64_t run_id = 0;
+  auto* lineage = app.add_subcommand("lineage", "a run and its ancestors, back to the root");
+  lineage->add_option("RUN_ID", run_id, "run id")->required();
+  auto* table2 = app.add_subcommand("table2", "the study's Table 2 per bed: R_p + R_s, R_p, R_s at 0.1 D, ratios");
+  auto* ratios = app.add_subcommand("ratios", "group-pile ratios per bed: three-pile centre over single pile");
+  std::string statement;
+  auto* sql = app.add_subcommand("sql", "run one read-only SQL statement");
+  sql->add_option("STATEMENT", statement, "e.g. \"SELECT * FROM metrics\"")->required();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kExitOk : kExitInput;
+  }
+  if (app.get_subcommands().empty()) {
+    std::cerr << "pilebed-query: expected a subcommand: runs, cases, lineage, table2, ratios or sql (see --help)\n";
+    return kExitInput;
+  }
+
+  try {
+    const TableFormat fmt =
+        format == "csv" ? TableFormat::csv : format == "json" ? TableFormat::json : TableFormat::aligned;
+    Index index(index_path, Index::Mode::read_only);
+    Table result;
+    if (*runs) {
+      if (!stage.empty()) stage_from_string(stage, "--stage");
+      result = index.query(
+          "SELECT r.run_id, r.stage, c.name AS case_name, c.scale, r.parent_run_id, r.status, r.started_at,"
+          " r.wall_time_s, r.steps, r.threads, r.output_path"
+          " FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id"
+          " WHERE (?1 = '' OR r.stage = ?1) AND (?2 = '' OR c.name = ?2) AND (?3 = '' OR r.status = ?3)"
+          " ORDER BY r.run_id",
+          {stage, case_name, status});
+    } else if (*cases) {
+      result = index.query(
+          "SELECT c.case_id, c.name AS case_name, c.scale, c.description, count(r.run_id) AS runs"
+          " FROM cases c LEFT JOIN runs r ON r.case_id = c.case_id GROUP BY c.case_id ORDER BY c.scale, " +
+          std::string(kCaseOrder));
+    } else if (*lineage) {
+      result = lineage_table(index.lineage(run_id));
+    } else if (*table2) {
+      result = index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kCaseOrder) + ", load_run_id");
+    } else if (*ratios) {
+      result = index.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
+    } else if (*sql) {
+      result = index.query(statement);
+    }
+    std::cout << format_table(result, fmt);
+    return kExitOk;
+  } catch (const InputError& e) {
+    std::cerr << "pilebed-query: " << e.what() << "\n";
+    return kExitInput;
+  } catch (const Error& e) {
+    std::cerr << "pilebed-query: " << e.what() << "\n";
+    return kExitIo;
+  } catch (const std::exception& e) {
+    std::cerr << "pilebed-query: internal error: " << e.what() << "\n";
+    return kExitInternal;
+  }
+}
