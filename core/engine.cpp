@@ -39,54 +39,66 @@ inline void rotate(double& c, double& s, double phi) {
 
 // ---- phases -------------------------------------------------------------------
 
-// First half-kick, drift, and the element world state that follows, in one
-// pass over the bodies (the body's lines are in cache once). Returns the largest
-// element displacement since the last rebuild (max is exact: any thread count agrees).
-double kick_drift_sync(World& w) {
-  const double dt = w.params.dt, h = 0.5 * dt, gx = w.params.gx, gy = w.params.gy;
-  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
-  double dmax2 = 0;
-#pragma omp parallel for schedule(static) reduction(max : dmax2)
-  for (std::int64_t b = 0; b < nb; ++b) {
-    const BodyKind kind = w.bkind[b];
-    if (kind == BodyKind::Dynamic) {
-      w.bvx[b] += h * (w.bfx[b] * w.binvm[b] + gx);
-      w.bvy[b] += h * (w.bfy[b] * w.binvm[b] + gy);
-      w.bw[b] += h * (w.btq[b] * w.binvI[b]);
-      w.bx[b] += dt * w.bvx[b];
-      w.by[b] += dt * w.bvy[b];
-      const double phi = dt * w.bw[b];
-      w.bth[b] += phi;
-      rotate(w.bc[b], w.bs[b], phi);
-    } else if (kind == BodyKind::Kinematic) {
-      w.bx[b] += dt * w.bvx[b];
-      w.by[b] += dt * w.bvy[b];
-    } else {
-      continue;  // fixed: nothing moves
-    }
-    const double c = w.bc[b], s = w.bs[b], x = w.bx[b], y = w.by[b], vx = w.bvx[b], vy = w.bvy[b], om = w.bw[b];
-    for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
-      const double rx = c * w.elx[k] - s * w.ely[k], ry = s * w.elx[k] + c * w.ely[k];
-      ElemHot& e = w.el[k];
-      e.x = x + rx;
-      e.y = y + ry;
-      e.vx = vx - om * ry;
-      e.vy = vy + om * rx;
-      e.w = om;
-      const double dx = e.x - w.xref[k], dy = e.y - w.yref[k];
-      dmax2 = std::max(dmax2, dx * dx + dy * dy);
-    }
+// First half-kick (h), drift, and the element world state that follows, for
+// one body. Returns the largest squared displacement of its elements since the
+// last rebuild.
+inline double kick_drift_body(World& w, std::int64_t b, double h, double dt, double gx, double gy) {
+  const BodyKind kind = w.bkind[b];
+  if (kind == BodyKind::Dynamic) {
+    w.bvx[b] += h * (w.bfx[b] * w.binvm[b] + gx);
+    w.bvy[b] += h * (w.bfy[b] * w.binvm[b] + gy);
+    w.bw[b] += h * (w.btq[b] * w.binvI[b]);
+    w.bx[b] += dt * w.bvx[b];
+    w.by[b] += dt * w.bvy[b];
+    const double phi = dt * w.bw[b];
+    w.bth[b] += phi;
+    rotate(w.bc[b], w.bs[b], phi);
+  } else if (kind == BodyKind::Kinematic) {
+    w.bx[b] += dt * w.bvx[b];
+    w.by[b] += dt * w.bvy[b];
+  } else {
+    return 0;  // fixed: nothing moves
   }
+  double dmax2 = 0;
+  const double c = w.bc[b], s = w.bs[b], x = w.bx[b], y = w.by[b], vx = w.bvx[b], vy = w.bvy[b], om = w.bw[b];
+  for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
+    const double rx = c * w.elx[k] - s * w.ely[k], ry = s * w.elx[k] + c * w.ely[k];
+    ElemHot& e = w.el[k];
+    e.x = x + rx;
+    e.y = y + ry;
+    e.vx = vx - om * ry;
+    e.vy = vy + om * rx;
+    e.w = om;
+    const double dx = e.x - w.xref[k], dy = e.y - w.yref[k];
+    dmax2 = std::max(dmax2, dx * dx + dy * dy);
+  }
+  return dmax2;
+}
+
+// After the drift: walls follow their bodies, and the skin test decides on a rebuild.
+void after_drift(World& w, double dmax2) {
+  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   double vk = 0;
   for (std::int64_t b = 0; b < nb; ++b)
     if (w.bkind[b] == BodyKind::Kinematic) vk = std::max(vk, std::hypot(w.bvx[b], w.bvy[b]));
-  w.seg_ref_disp += vk * dt;
+  w.seg_ref_disp += vk * w.params.dt;
   for (Segment& sg : w.segs) {
     const int b = w.body_slot[sg.body];
     sg.wax = w.bx[b] + sg.ax; sg.way = w.by[b] + sg.ay;
     sg.wbx = w.bx[b] + sg.bx; sg.wby = w.by[b] + sg.by;
   }
-  return std::sqrt(dmax2);
+  const double dmax = std::sqrt(dmax2);
+  if (!w.list_valid || dmax + std::max(dmax, w.seg_ref_disp) > w.params.skin) rebuild_contacts(w);
+}
+
+// The first half of a step from a step boundary: kick, drift, sync, skin test.
+void begin_step(World& w) {
+  const double dt = w.params.dt, h = 0.5 * dt, gx = w.params.gx, gy = w.params.gy;
+  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
+  double dmax2 = 0;
+#pragma omp parallel for schedule(static) reduction(max : dmax2)
+  for (std::int64_t b = 0; b < nb; ++b) dmax2 = std::max(dmax2, kick_drift_body(w, b, h, dt, gx, gy));
+  after_drift(w, dmax2);
 }
 
 inline void separated(Contact& c, ContactForce& f, double ks) {
@@ -198,41 +210,48 @@ bool compute_forces(World& w, double dt_hist) {
 
 // Per body: its elements in local order, each element's contacts in partner-id
 // order, so the order of every floating-point sum is fixed by stable ids alone;
-// then (kick_h > 0) the second half-kick, while the body is in cache.
-void gather_kick(World& w, double kick_h) {
+// then the second half-kick, while the body is in cache. With `fuse`, the next
+// step's first half-kick and drift follow in the same pass (the same operations
+// in the same order as begin_step, so fusing changes no bit; it saves a sweep
+// over the body arrays). Returns the squared skin displacement when fused.
+double gather_kick(World& w, bool kick, bool fuse) {
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   const ContactForce* F = w.cforce.data();
-  const double gx = w.params.gx, gy = w.params.gy;
-#pragma omp parallel for schedule(static)
+  const double dt = w.params.dt, h = 0.5 * dt, gx = w.params.gx, gy = w.params.gy;
+  double dmax2 = 0;
+#pragma omp parallel for schedule(static) reduction(max : dmax2)
   for (std::int64_t b = 0; b < nb; ++b) {
-    if (w.bkind[b] != BodyKind::Dynamic) continue;
-    double fx = 0, fy = 0, tq = 0;
-    for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
-      double ex = 0, ey = 0, et = 0;
-      for (int q = w.adj_begin[k]; q < w.adj_begin[k + 1]; ++q) {
-        const std::int32_t ent = w.adj[q];
-        const ContactForce& f = F[ent >> 1];
-        // Side b receives −F (negation is exact) and its own torque: a select,
-        // not a branch, since the side is random.
-        const double sign = (ent & 1) ? -1.0 : 1.0;
-        ex += sign * f.fx;
-        ey += sign * f.fy;
-        et += (ent & 1) ? f.tb : f.ta;
+    if (w.bkind[b] == BodyKind::Dynamic) {
+      double fx = 0, fy = 0, tq = 0;
+      for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
+        double ex = 0, ey = 0, et = 0;
+        for (int q = w.adj_begin[k]; q < w.adj_begin[k + 1]; ++q) {
+          const std::int32_t ent = w.adj[q];
+          const ContactForce& f = F[ent >> 1];
+          // Side b receives −F (negation is exact) and its own torque: a select,
+          // not a branch, since the side is random.
+          const double sign = (ent & 1) ? -1.0 : 1.0;
+          ex += sign * f.fx;
+          ey += sign * f.fy;
+          et += (ent & 1) ? f.tb : f.ta;
+        }
+        const double rx = w.el[k].x - w.bx[b], ry = w.el[k].y - w.by[b];
+        fx += ex;
+        fy += ey;
+        tq += et + (rx * ey - ry * ex);
       }
-      const double rx = w.el[k].x - w.bx[b], ry = w.el[k].y - w.by[b];
-      fx += ex;
-      fy += ey;
-      tq += et + (rx * ey - ry * ex);
+      w.bfx[b] = fx;
+      w.bfy[b] = fy;
+      w.btq[b] = tq;
+      if (kick) {
+        w.bvx[b] += h * (fx * w.binvm[b] + gx);
+        w.bvy[b] += h * (fy * w.binvm[b] + gy);
+        w.bw[b] += h * (tq * w.binvI[b]);
+      }
     }
-    w.bfx[b] = fx;
-    w.bfy[b] = fy;
-    w.btq[b] = tq;
-    if (kick_h > 0) {
-      w.bvx[b] += kick_h * (fx * w.binvm[b] + gx);
-      w.bvy[b] += kick_h * (fy * w.binvm[b] + gy);
-      w.bw[b] += kick_h * (tq * w.binvI[b]);
-    }
+    if (fuse) dmax2 = std::max(dmax2, kick_drift_body(w, b, h, dt, gx, gy));
   }
+  return dmax2;
 }
 
 [[noreturn]] void report_overlap(const World& w) {
@@ -297,41 +316,61 @@ void prepare(World& w) {
     w.sync_elements();
     // An evaluation at fixed state: forces for the first half-kick, no history advance.
     if (compute_forces(w, 0.0)) report_overlap(w);
-    gather_kick(w, 0.0);
+    gather_kick(w, false, false);
     w.forces_valid = true;
   }
   if (!w.ledger_set) reset_ledger(w);
 }
 
-void step_once(World& w) {
-  const double dt = w.params.dt;
-  const double dmax = kick_drift_sync(w);
-  if (!w.list_valid || dmax + std::max(dmax, w.seg_ref_disp) > w.params.skin) rebuild_contacts(w);
-  const bool bad = compute_forces(w, dt);
-  gather_kick(w, 0.5 * dt);
+namespace {
+
+// Step-boundary checks: NaN/Inf and the energy balance.
+void guards(World& w) {
+  check_finite(w);
+  evaluate_ledger(w);
+  const Ledger& L = w.ledger;
+  const double scale = std::max(std::fabs(L.w_bnd), std::fabs(L.e_pot - L.e_pot0) + std::fabs(L.e_kin - L.e_kin0) +
+                                                        std::fabs(L.e_strain - L.e_strain0) + L.d_visc + L.d_fric);
+  if (scale > w.params.energy_err_floor && L.err_rel > w.params.max_energy_err)
+    throw SimulationError(w.step, -1,
+                          "energy balance blew up: error " + fmt_g(L.err_abs) + " J = " + fmt_g(L.err_rel) +
+                              " of the energy turnover (limit " + fmt_g(w.params.max_energy_err) +
+                              "); the step is unstable");
+}
+
+bool guard_step(const World& w, std::int64_t step) { return step % std::max(1, w.params.guard_every) == 0; }
+
+// The second half of a step, from forces to the step boundary; with `fuse` it
+// also runs the first half of the next step (see gather_kick).
+void finish_step(World& w, bool fuse) {
+  const bool bad = compute_forces(w, w.params.dt);
+  fuse = fuse && !bad;
+  const double dmax2 = gather_kick(w, true, fuse);
   ++w.step;
-  w.time += dt;
+  w.time += w.params.dt;
   if (bad) report_overlap(w);
-  const int ge = std::max(1, w.params.guard_every);
-  if (w.step % ge == 0) {
-    check_finite(w);
-    evaluate_ledger(w);
-    const Ledger& L = w.ledger;
-    const double scale = std::max(std::fabs(L.w_bnd), std::fabs(L.e_pot - L.e_pot0) + std::fabs(L.e_kin - L.e_kin0) +
-                                                          std::fabs(L.e_strain - L.e_strain0) + L.d_visc + L.d_fric);
-    if (scale > w.params.energy_err_floor && L.err_rel > w.params.max_energy_err)
-      throw SimulationError(w.step, -1,
-                            "energy balance blew up: error " + fmt_g(L.err_abs) + " J = " + fmt_g(L.err_rel) +
-                                " of the energy turnover (limit " + fmt_g(w.params.max_energy_err) +
-                                "); the step is unstable");
-  }
+  if (guard_step(w, w.step)) guards(w);
+  if (fuse) after_drift(w, dmax2);
+}
+
+}  // namespace
+
+void step_once(World& w) {
+  begin_step(w);
+  finish_step(w, false);
 }
 
 void advance(World& w, std::int64_t nsteps, const std::function<void(const World&)>& after_step) {
   prepare(w);
+  if (nsteps <= 0) return;
+  begin_step(w);
   for (std::int64_t i = 0; i < nsteps; ++i) {
-    step_once(w);
+    // Fuse unless someone looks at the step boundary: the caller after every
+    // step, the guards on their steps, or the end of this call.
+    const bool fuse = !after_step && i + 1 < nsteps && !guard_step(w, w.step + 1);
+    finish_step(w, fuse);
     if (after_step) after_step(w);
+    if (!fuse && i + 1 < nsteps) begin_step(w);
   }
 }
 

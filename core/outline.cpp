@@ -184,6 +184,11 @@ void validate_outline(const Outline& o, const std::string& name, const std::stri
   const double a = polygon_area(o.pts);
   if (!(a > 1e-12 * box) || box == 0)
     throw InputError(name, field, "a polygon of non-zero area", "area " + fmt_double(a));
+  for (std::size_t i = 0; i < o.pts.size(); ++i)
+    if (o.pts[i] == o.pts[(i + 1) % o.pts.size()])
+      throw InputError(name, field + ", vertex " + std::to_string((i + 1) % o.pts.size()),
+                       "distinct consecutive vertices (the closing vertex not repeated)",
+                       "a repeat of vertex " + std::to_string(i));
   if (!polygon_is_simple(o.pts))
     throw InputError(name, field, "a simple polygon (no self-intersection)",
                      "crossing or touching edges");

@@ -43,7 +43,10 @@ struct UnionMass {
 // The union D1 ∪ D2, exact: the lens is counted once.
 UnionMass two_disc_union(Eigen::Vector2d c1, double r1, Eigen::Vector2d c2, double r2);
 // The plain sum of the two discs (lens counted twice) — the convention the
-// study appears to use; a scene may select it for comparison (SPEC §2).
+// study appears to use; a scene may select it for comparison (SPEC §2). On
+// the IoU-optimal templates of the 49 `sand` grains the area excess averages
+// 25% and reaches 76% (round grains, whose best fit is two heavily
+// overlapping discs), so "up to ~24%" holds only for the typical grain.
 UnionMass element_sum_mass(Eigen::Vector2d c1, double r1, Eigen::Vector2d c2, double r2);
 // Longest extent (Feret diameter) of D1 ∪ D2: d + r1 + r2, or 2 max(r1, r2)
 // when one disc contains the other. This is the template "size".
@@ -129,7 +132,8 @@ struct ShapeFit {
   long evaluations = 0;         // objective evaluations, both fits
 };
 
-// Fit one outline with options.seed as given.
+// Fit one outline with options.seed as given. Throws InputError for an outline
+// validate_outline refuses, Error for options out of range.
 ShapeFit fit_shape(const Outline& o, const FitOptions& opt = {});
 // Fit many: grain k uses seed mix_seed(opt.seed, k), so a grain's fit does not
 // depend on which other grains are fitted with it.

@@ -126,6 +126,21 @@ TEST(Threads, OneAndTwoThreadsGiveIdenticalBits) {
   EXPECT_EQ(std::memcmp(&l1, &l2, sizeof(Ledger)), 0);
 }
 
+TEST(Advance, FusedStepsEqualSingleSteps) {
+  // advance() fuses the end of one step with the start of the next; that must
+  // be the same arithmetic as stepping one at a time.
+  World a = dense(true), b = dense(true);
+  add_moving_wall(a, 0.7, 3.7, 1.0, -20.0);
+  add_moving_wall(b, 0.7, 3.7, 1.0, -20.0);
+  advance(a, 1500);
+  prepare(b);
+  for (int i = 0; i < 1500; ++i) step_once(b);
+  EXPECT_TRUE(same_bits(state_by_id(a), state_by_id(b)));
+  evaluate_ledger(a);
+  evaluate_ledger(b);
+  EXPECT_EQ(std::memcmp(&a.ledger, &b.ledger, sizeof(Ledger)), 0);
+}
+
 TEST(Energy, ElasticFrictionlessBedConservesEnergy) {
   World w = dense_bed(20, 20, 0.04, 0.05, 2640, law(6.9e8, 1.2e8, 0, 0, 0), 1e-5, true);
   prepare(w);
