@@ -48,12 +48,16 @@ target_include_directories(pilebed_core PRIVATE ${HDF5_INCLUDE_DIRS})
 target_link_libraries(pilebed_core PUBLIC OpenMP::OpenMP_CXX Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE ${HDF5_C_LIBRARIES} SQLite::SQLite3)
 
-# stages/: thin mains, one executable each: stages/<name>.cpp -> pilebed-<name>.
+# stages/: thin mains, one executable each: stages/<name>.cpp -> pilebed-<name>;
+# stages/common/: what the mains share (options, error policy, run log, index row).
+file(GLOB PILEBED_STAGE_COMMON CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/stages/common/*.cpp)
+add_library(pilebed_stage STATIC ${PILEBED_STAGE_COMMON})
+target_link_libraries(pilebed_stage PUBLIC pilebed_core CLI11::CLI11)
 file(GLOB PILEBED_STAGE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/stages/*.cpp)
 foreach(src ${PILEBED_STAGE_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(pilebed-${name} ${src})
-  target_link_libraries(pilebed-${name} PRIVATE pilebed_core CLI11::CLI11)
+  target_link_libraries(pilebed-${name} PRIVATE pilebed_stage)
 endforeach()
 
 # tests/: GoogleTest, one file per module.

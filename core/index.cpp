@@ -445,7 +445,7 @@ std::int64_t Index::begin_run(const RunRecord& run) {
   return id;
 }
 
-void Index::finish_run(std::int64_t run_id, RunStatus status, const RunResult& result) {
+void Index::finish_run(std::int64_t run_id, RunStatus status, const RunFinish& result) {
   if (status == RunStatus::running)
     throw Error(impl_->path + ": finish_run: run " + std::to_string(run_id) + " must end ok or failed");
   Transaction tx(*this);

@@ -64,7 +64,7 @@ struct RunRecord {
 };
 
 // What finish_run records; empty/none leaves what begin_run stored.
-struct RunResult {
+struct RunFinish {
   std::string output_digest;
   std::string output_path;
   std::optional<double> wall_time_s;
@@ -161,7 +161,7 @@ class Index {
   // Records a new run, status running; creates its case if new. Returns the run id.
   std::int64_t begin_run(const RunRecord& run);
   // status must be ok or failed; the run must be running.
-  void finish_run(std::int64_t run_id, RunStatus status, const RunResult& result = {});
+  void finish_run(std::int64_t run_id, RunStatus status, const RunFinish& result = {});
   void add_parameters(std::int64_t run_id, const std::vector<Parameter>& parameters);
   void add_capacities(std::int64_t run_id, const std::vector<Capacity>& capacities);
   void add_metrics(std::int64_t run_id, const std::vector<Metric>& metrics);

@@ -1,0 +1,197 @@
+#include "stages/common/stage_cli.hpp"
+
+#include <omp.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+
+#include "core/engine.hpp"
+#include "core/error.hpp"
+#include "pilebed/version.hpp"
+
+namespace pilebed {
+namespace {
+
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+Stage stage_enum(const std::string& s) { return stage_from_string(s, "stage"); }
+
+}  // namespace
+
+void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input) {
+  app.add_option("--scene", opt.scene_path, "scene file (JSON); default: the study-scale scene");
+  app.add_option("--set", opt.overrides, "override a scene value: section.key=value (repeatable)");
+  if (needs_input) app.add_option("--in", opt.in, "input checkpoint (the previous stage's output)")->required();
+  app.add_option("--out", opt.out, "output checkpoint (.h5)")->required();
+  app.add_option("--index", opt.index, "SQLite index to record this run in");
+  app.add_option("--case", opt.case_name, "case name for the index (single_open, three_open, three_closed)");
+  app.add_option("--scale", opt.scale, "scale label for the index (default: the scene's name)");
+  app.add_option("--log", opt.log, "run log (default: <out without .h5>.log)");
+  app.add_option("--threads", opt.threads, "OpenMP threads (results do not depend on it)")->check(CLI::NonNegativeNumber);
+  app.add_option("--seed", opt.seed, "random seed (default: the scene's)");
+  app.add_flag("--resume", opt.resume, "continue from the rolling checkpoint of an interrupted run");
+  app.add_option("--checkpoint-every-s", opt.checkpoint_seconds, "rolling checkpoint interval, wall seconds (0: off)")
+      ->capture_default_str();
+  app.add_option("--checkpoint-every-steps", opt.checkpoint_steps, "rolling checkpoint interval, steps (0: off)")
+      ->capture_default_str();
+  app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
+}
+
+int run_stage_main(const std::string& stage, const std::function<int()>& body) {
+  const std::string who = "pilebed-" + stage + ": ";
+  try {
+    return body();
+  } catch (const InputError& e) {
+    std::cerr << who << e.what() << "\n";
+    return kExitInput;
+  } catch (const SimulationError& e) {
+    std::cerr << who << e.what() << "\n";
+    return kExitSimulation;
+  } catch (const Error& e) {
+    std::cerr << who << e.what() << "\n";
+    return kExitIo;
+  } catch (const std::exception& e) {
+    std::cerr << who << "internal error: " << e.what() << "\n";
+    return kExitInternal;
+  }
+}
+
+StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::move(stage)), opt_(opt) {
+  t0_ = now_s();
+  scene_ = opt_.scene_path.empty() ? default_scene(opt_.overrides) : load_scene(opt_.scene_path, opt_.overrides);
+  seed_ = opt_.seed.value_or(scene_.seed);
+  if (opt_.threads > 0) omp_set_num_threads(opt_.threads);
+  // Check the output folder before any work (no partial outputs, no wasted hours).
+  const std::filesystem::path out(opt_.out);
+  const std::filesystem::path dir = out.has_parent_path() ? out.parent_path() : std::filesystem::path(".");
+  if (!std::filesystem::is_directory(dir)) throw InputError(opt_.out, "--out", "a path in an existing folder");
+  if (::access(dir.c_str(), W_OK) != 0) throw InputError(opt_.out, "--out", "a path in a writable folder");
+  if (!opt_.in.empty()) {
+    if (!std::filesystem::exists(opt_.in)) throw InputError(opt_.in, "--in", "an existing checkpoint file");
+    input_digest_ = digest_file(opt_.in);
+  }
+  std::string logpath = opt_.log;
+  if (logpath.empty()) {
+    std::filesystem::path p = out;
+    p.replace_extension(".log");
+    logpath = p.string();
+  }
+  log_ = std::fopen(logpath.c_str(), opt_.resume ? "a" : "w");
+  if (!log_) throw InputError(logpath, "--log", "a writable run log path");
+  if (!opt_.index.empty()) {
+    index_ = std::make_unique<Index>(opt_.index, Index::Mode::read_write);
+    RunRecord r;
+    if (!opt_.case_name.empty())
+      r.case_record = CaseRecord{opt_.case_name, opt_.scale.empty() ? scene_.name : opt_.scale, ""};
+    r.stage = stage_enum(stage_);
+    if (!input_digest_.empty()) r.parent_run_id = index_->find_run_by_output(input_digest_);
+    r.input_digest = input_digest_;
+    r.output_path = opt_.out;
+    r.threads = omp_get_max_threads();
+    r.program_version = kProgramVersion;
+    r.git_revision = kGitRevision;
+    r.seed = static_cast<std::int64_t>(seed_);
+    r.scene_digest = scene_.digest;
+    run_id_ = index_->begin_run(r);
+    std::vector<Parameter> params;
+    for (auto& [sec, val] : scene_.canonical.items()) {
+      if (val.is_object()) {
+        for (auto& [k, v] : val.items()) params.push_back({sec + "." + k, v.dump(), ""});
+      } else {
+        params.push_back({sec, val.dump(), ""});
+      }
+    }
+    index_->add_parameters(run_id_, params);
+  }
+  log("start: scene " + (opt_.scene_path.empty() ? std::string("(defaults)") : opt_.scene_path) + " (" + scene_.name +
+      ", " + scene_.digest + "), seed " + std::to_string(seed_) + ", threads " + std::to_string(omp_get_max_threads()) +
+      (opt_.in.empty() ? "" : ", input " + opt_.in) + (opt_.resume ? ", resume requested" : ""));
+}
+
+StageRun::~StageRun() {
+  if (!done_) {
+    try {
+      fail("the stage stopped before finishing");
+    } catch (...) {
+    }
+  }
+  if (log_) std::fclose(log_);
+}
+
+Provenance StageRun::provenance() const { return make_provenance(stage_, scene_.digest, input_digest_, seed_); }
+
+RunOptions StageRun::run_options(std::int64_t total_steps, const std::string& phase) const {
+  RunOptions o;
+  o.total_steps = total_steps;
+  o.checkpoint_every_seconds = opt_.checkpoint_seconds;
+  o.checkpoint_every_steps = opt_.checkpoint_steps;
+  std::filesystem::path p(opt_.out);
+  if (!phase.empty()) p.replace_filename(p.stem().string() + "." + phase + p.extension().string());
+  o.checkpoint_path = rolling_path_for(p.string());
+  o.label = stage_ + (phase.empty() ? "" : " " + phase);
+  return o;
+}
+
+void StageRun::log(const std::string& line) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "[%s %8.1fs] ", stage_.c_str(), now_s() - t0_);
+  std::cerr << buf << line << "\n";
+  if (log_) {
+    std::fprintf(log_, "%s %s%s\n", iso8601_utc_now().c_str(), buf, line.c_str());
+    std::fflush(log_);
+  }
+}
+
+void StageRun::finish(const World& w0, const StageState& state, std::int64_t steps, const std::vector<Metric>& metrics,
+                      const std::vector<Capacity>& capacities, const std::vector<std::string>& rolling) {
+  World& w = const_cast<World&>(w0);
+  evaluate_ledger(w);
+  write_checkpoint(opt_.out, w, provenance(), state);
+  write_xdmf(opt_.out);
+  const double wall = now_s() - t0_;
+  const Ledger& L = w.ledger;
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "ledger: W %.6g J, dEpot %.6g, dEkin %.6g, dEstrain %.6g, Dvisc %.6g, Dfric %.6g, err %.3g J (%.3g%%)",
+                L.w_bnd, L.e_pot - L.e_pot0, L.e_kin - L.e_kin0, L.e_strain - L.e_strain0, L.d_visc, L.d_fric, L.err_abs,
+                100 * L.err_rel);
+  log(buf);
+  if (index_) {
+    Index::Transaction tx(*index_);
+    index_->add_ledger(run_id_, {LedgerRow{w.step, w.time, L.e_pot - L.e_pot0, L.e_kin - L.e_kin0, L.e_strain - L.e_strain0,
+                                           L.d_visc, L.d_fric, L.w_bnd, L.err_abs, L.err_rel}});
+    std::vector<Metric> m = metrics;
+    m.push_back({"energy_err_rel", L.err_rel, "-"});
+    m.push_back({"energy_err_abs", L.err_abs, "J"});
+    m.push_back({"wall_time", wall, "s"});
+    index_->add_metrics(run_id_, m);
+    if (!capacities.empty()) index_->add_capacities(run_id_, capacities);
+    RunFinish f;
+    f.output_digest = digest_file(opt_.out);
+    f.output_path = opt_.out;
+    f.wall_time_s = wall;
+    f.steps = steps;
+    index_->finish_run(run_id_, RunStatus::ok, f);
+    tx.commit();
+  }
+  for (const std::string& r : rolling) std::filesystem::remove(r), std::filesystem::remove(xdmf_path_for(r));
+  done_ = true;
+  std::snprintf(buf, sizeof buf, "done: %lld steps in %.1f s -> %s", static_cast<long long>(steps), wall, opt_.out.c_str());
+  log(buf);
+}
+
+void StageRun::fail(const std::string& message) {
+  done_ = true;
+  if (index_) {
+    RunFinish f;
+    f.message = message;
+    f.wall_time_s = now_s() - t0_;
+    index_->finish_run(run_id_, RunStatus::failed, f);
+  }
+}
+
+}  // namespace pilebed

@@ -1,0 +1,84 @@
+#pragma once
+// What every stage main shares (STYLE.md #10): the common options, the error
+// policy (typed exceptions → one line on stderr → exit code), the run log, and
+// the run's row in the SQLite index. A stage main parses its own options on top,
+// builds its World from its input, runs, and hands its outputs here.
+#include <CLI/CLI.hpp>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/checkpoint.hpp"
+#include "core/index.hpp"
+#include "core/run_loop.hpp"
+#include "core/scene.hpp"
+
+namespace pilebed {
+
+struct StageOptions {
+  std::string scene_path;               // --scene (JSON); empty: the study-scale defaults
+  std::vector<std::string> overrides;   // --set section.key=value (repeatable)
+  std::string in;                       // --in: the previous stage's checkpoint
+  std::string out;                      // --out: this stage's checkpoint
+  std::string index;                    // --index: SQLite index to record the run in (optional)
+  std::string case_name;                // --case: single_open, three_open, three_closed, ...
+  std::string scale;                    // --scale label for the index (default: the scene's name)
+  std::string log;                      // --log: run log (default: <out>.log)
+  int threads = 0;                      // --threads (0: OpenMP's default)
+  std::optional<std::uint64_t> seed;    // --seed (overrides the scene's)
+  bool resume = false;                  // --resume from the rolling checkpoint
+  double checkpoint_seconds = 300;      // --checkpoint-every-s
+  std::int64_t checkpoint_steps = 0;    // --checkpoint-every-steps
+};
+
+// Adds the common options. needs_input: the stage reads --in.
+void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input);
+
+// The error policy of every main: runs `body`, maps InputError → 2,
+// SimulationError → 3, other pilebed::Error → 4, anything else → 70, printing
+// "pilebed-<stage>: <message>" once.
+int run_stage_main(const std::string& stage, const std::function<int()>& body);
+
+// One run of a stage: scene, threads, log, provenance and the index row.
+class StageRun {
+ public:
+  StageRun(std::string stage, const StageOptions& opt);
+  ~StageRun();  // an unfinished run is marked failed in the index
+  StageRun(const StageRun&) = delete;
+  StageRun& operator=(const StageRun&) = delete;
+
+  const Scene& scene() const { return scene_; }
+  const StageOptions& options() const { return opt_; }
+  std::uint64_t seed() const { return seed_; }
+  // Provenance for this stage's outputs (parent digest = the input's).
+  Provenance provenance() const;
+  // Rolling-checkpoint options for a phase (several phases: distinct names).
+  RunOptions run_options(std::int64_t total_steps, const std::string& phase = "") const;
+
+  // A line to stderr and the run log, prefixed with the stage and the wall time.
+  void log(const std::string& line);
+
+  // Writes the final checkpoint (and its XDMF sidecar), records the run as ok
+  // with its ledger, metrics and capacities. The rolling files are removed after.
+  void finish(const World& w, const StageState& state, std::int64_t steps, const std::vector<Metric>& metrics = {},
+              const std::vector<Capacity>& capacities = {}, const std::vector<std::string>& rolling = {});
+  // Records a failure (called by the destructor when finish() was not reached).
+  void fail(const std::string& message);
+
+ private:
+  std::string stage_;
+  StageOptions opt_;
+  Scene scene_;
+  std::uint64_t seed_ = 1;
+  std::string input_digest_;
+  std::unique_ptr<Index> index_;
+  std::int64_t run_id_ = 0;
+  bool done_ = false;
+  double t0_ = 0;
+  std::FILE* log_ = nullptr;
+};
+
+}  // namespace pilebed
