@@ -27,7 +27,7 @@ double run_once(const std::string& bed, const BenchBedOptions& opt, long steps, 
   World w = load_bench_bed(bed, opt);
   prepare(w);
   const auto t0 = std::chrono::steady_clock::now();
-  for (long i = 0; i < steps; ++i) step_once(w);
+  advance(w, steps);
   const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   *rebuilds = static_cast<long>(w.n_rebuilds);
   *elements = w.n_elements();
