@@ -15,7 +15,7 @@ DEB_PACKAGES := build-essential cmake git pkg-config \
   libsqlite3-dev sqlite3 python3 python3-matplotlib python3-h5py python3-numpy \
   r-cran-shapes python3-rdata
 
-.PHONY: all deps build test bench run clean
+.PHONY: all deps build test bench run paper clean
 all: build
 
 deps:
@@ -40,9 +40,14 @@ test: build
 bench: build
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --compare-lammps
 
+# The demo pipeline: one bed, three cases, report and figures under runs/demo/.
 run: build
-	@if [ -f workflows/pipeline.mk ]; then $(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD); \
-	else echo "make run: the stage pipeline is not built yet (workflows/pipeline.mk is missing); 'make test' and 'make bench' work" >&2; exit 2; fi
+	$(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD)
+	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
+
+# The study scale (≈23,500 clumps): hours on 2 cores; resumable, branches in parallel with -j2.
+paper: build
+	$(MAKE) -f workflows/pipeline.mk SCALE=paper BUILD=$(BUILD)
 
 clean:
 	rm -rf $(BUILD)

@@ -32,9 +32,8 @@ inline double apply_contact_law(const ContactParams& p, double nx, double ny, do
   double fn = fel + p.cn * ddot;
   if (fn < 0) fn = 0;
 
-  double s = c.fs;
-  const double e_old = s * s / (2 * p.ks);
-  s += p.ks * vt * dt;
+  const double s_old = c.fs;
+  double s = s_old + p.ks * vt * dt;
   double ft = s + p.cs * vt;
   const double cap = p.mu * fn;
   const bool sliding = std::fabs(ft) > cap;
@@ -50,7 +49,7 @@ inline double apply_contact_law(const ContactParams& p, double nx, double ny, do
   const double p_norm_visc = (fn - fel) * ddot;  // ≥ 0 in both the damped and the clipped case
   if (sliding) {
     c.d_visc += p_norm_visc * dt;
-    c.d_fric += ft * vt * dt - (s * s / (2 * p.ks) - e_old);
+    c.d_fric += ft * vt * dt - (s * s - s_old * s_old) / (2 * p.ks);
   } else {
     c.d_visc += (p_norm_visc + p.cs * vt * vt) * dt;
   }

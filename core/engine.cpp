@@ -23,9 +23,14 @@ std::string fmt_g(double v) {
 inline void rotate(double& c, double& s, double phi) {
   double cp, sp;
   if (std::fabs(phi) < 1e-2) {
+    // Horner form with multiplications only: division by a constant is not
+    // turned into a multiplication under strict IEEE rules, and six divisions
+    // per body per step were a tenth of the step's instructions.
+    constexpr double k3 = -1.0 / 6, k5 = 1.0 / 120, k7 = -1.0 / 5040;
+    constexpr double k2 = -1.0 / 2, k4 = 1.0 / 24, k6 = -1.0 / 720;
     const double p2 = phi * phi;
-    sp = phi * (1 - p2 / 6 * (1 - p2 / 20 * (1 - p2 / 42)));
-    cp = 1 - p2 / 2 * (1 - p2 / 12 * (1 - p2 / 30));
+    sp = phi + phi * p2 * (k3 + p2 * (k5 + p2 * k7));
+    cp = 1 + p2 * (k2 + p2 * (k4 + p2 * k6));
   } else {
     sp = std::sin(phi);
     cp = std::cos(phi);
@@ -37,39 +42,57 @@ inline void rotate(double& c, double& s, double phi) {
   s = s2 * f;
 }
 
-// ---- phases -------------------------------------------------------------------
+// Raw views of the arrays the body passes stream through. Taking the pointers
+// once per pass (not w.bvx[b] each time) lets the compiler keep them in
+// registers: through std::vector members it reloads them after every store.
+struct BodyPass {
+  double *x, *y, *th, *c, *s, *vx, *vy, *om, *fx, *fy, *tq;
+  const double *im, *iI, *elx, *ely, *xref, *yref;
+  const BodyKind* kind;
+  const std::int32_t *e0, *en, *adj_begin, *adj;
+  ElemHot* el;
+  const ContactForce* F;
+  double dt, h, gx, gy;
+  explicit BodyPass(World& w)
+      : x(w.bx.data()), y(w.by.data()), th(w.bth.data()), c(w.bc.data()), s(w.bs.data()), vx(w.bvx.data()),
+        vy(w.bvy.data()), om(w.bw.data()), fx(w.bfx.data()), fy(w.bfy.data()), tq(w.btq.data()),
+        im(w.binvm.data()), iI(w.binvI.data()), elx(w.elx.data()), ely(w.ely.data()), xref(w.xref.data()),
+        yref(w.yref.data()), kind(w.bkind.data()), e0(w.belem0.data()), en(w.belemn.data()),
+        adj_begin(w.adj_begin.data()), adj(w.adj.data()), el(w.el.data()), F(w.cforce.data()), dt(w.params.dt),
+        h(0.5 * w.params.dt), gx(w.params.gx), gy(w.params.gy) {}
+};
 
-// First half-kick (h), drift, and the element world state that follows, for
-// one body. Returns the largest squared displacement of its elements since the
+// First half-kick, drift, and the element world state that follows, for one
+// body. Returns the largest squared displacement of its elements since the
 // last rebuild.
-inline double kick_drift_body(World& w, std::int64_t b, double h, double dt, double gx, double gy) {
-  const BodyKind kind = w.bkind[b];
+inline double kick_drift_body(const BodyPass& P, std::int64_t b) {
+  const BodyKind kind = P.kind[b];
   if (kind == BodyKind::Dynamic) {
-    w.bvx[b] += h * (w.bfx[b] * w.binvm[b] + gx);
-    w.bvy[b] += h * (w.bfy[b] * w.binvm[b] + gy);
-    w.bw[b] += h * (w.btq[b] * w.binvI[b]);
-    w.bx[b] += dt * w.bvx[b];
-    w.by[b] += dt * w.bvy[b];
-    const double phi = dt * w.bw[b];
-    w.bth[b] += phi;
-    rotate(w.bc[b], w.bs[b], phi);
+    P.vx[b] += P.h * (P.fx[b] * P.im[b] + P.gx);
+    P.vy[b] += P.h * (P.fy[b] * P.im[b] + P.gy);
+    P.om[b] += P.h * (P.tq[b] * P.iI[b]);
+    P.x[b] += P.dt * P.vx[b];
+    P.y[b] += P.dt * P.vy[b];
+    const double phi = P.dt * P.om[b];
+    P.th[b] += phi;
+    rotate(P.c[b], P.s[b], phi);
   } else if (kind == BodyKind::Kinematic) {
-    w.bx[b] += dt * w.bvx[b];
-    w.by[b] += dt * w.bvy[b];
+    P.x[b] += P.dt * P.vx[b];
+    P.y[b] += P.dt * P.vy[b];
   } else {
     return 0;  // fixed: nothing moves
   }
   double dmax2 = 0;
-  const double c = w.bc[b], s = w.bs[b], x = w.bx[b], y = w.by[b], vx = w.bvx[b], vy = w.bvy[b], om = w.bw[b];
-  for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
-    const double rx = c * w.elx[k] - s * w.ely[k], ry = s * w.elx[k] + c * w.ely[k];
-    ElemHot& e = w.el[k];
+  const double c = P.c[b], s = P.s[b], x = P.x[b], y = P.y[b], vx = P.vx[b], vy = P.vy[b], om = P.om[b];
+  for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
+    const double rx = c * P.elx[k] - s * P.ely[k], ry = s * P.elx[k] + c * P.ely[k];
+    ElemHot& e = P.el[k];
     e.x = x + rx;
     e.y = y + ry;
     e.vx = vx - om * ry;
     e.vy = vy + om * rx;
     e.w = om;
-    const double dx = e.x - w.xref[k], dy = e.y - w.yref[k];
+    const double dx = e.x - P.xref[k], dy = e.y - P.yref[k];
     dmax2 = std::max(dmax2, dx * dx + dy * dy);
   }
   return dmax2;
@@ -93,11 +116,11 @@ void after_drift(World& w, double dmax2) {
 
 // The first half of a step from a step boundary: kick, drift, sync, skin test.
 void begin_step(World& w) {
-  const double dt = w.params.dt, h = 0.5 * dt, gx = w.params.gx, gy = w.params.gy;
+  const BodyPass P(w);
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   double dmax2 = 0;
 #pragma omp parallel for schedule(static) reduction(max : dmax2)
-  for (std::int64_t b = 0; b < nb; ++b) dmax2 = std::max(dmax2, kick_drift_body(w, b, h, dt, gx, gy));
+  for (std::int64_t b = 0; b < nb; ++b) dmax2 = std::max(dmax2, kick_drift_body(P, b));
   after_drift(w, dmax2);
 }
 
@@ -118,6 +141,12 @@ bool compute_forces(World& w, double dt_hist) {
   Contact* C = w.contacts.data();
   ContactForce* F = w.cforce.data();
   const ElemHot* E = w.el.data();
+  const ContactParams* PT = w.pair_table.data();
+  const int nm = w.n_mat;
+  const Segment* S = w.segs.data();
+  const Plane* PL = w.planes.data();
+  const std::int32_t* bslot = w.body_slot.data();
+  const double *bvx = w.bvx.data(), *bvy = w.bvy.data();
   int bad = 0;
 
   // Per touching element–element pair: ≈70 flops, one sqrt, one division; the
@@ -131,7 +160,7 @@ bool compute_forces(World& w, double dt_hist) {
     const double rs = ea.r + eb.r;
     const double d2 = dx * dx + dy * dy;
     if (d2 >= rs * rs) {
-      if (c.fs != 0 || F[k].fx != 0 || F[k].fy != 0) separated(c, F[k], w.pair(ea.mat, eb.mat).ks);
+      if (c.fs != 0 || F[k].fx != 0 || F[k].fy != 0) separated(c, F[k], PT[ea.mat * nm + eb.mat].ks);
       continue;
     }
     const double d = std::sqrt(d2);
@@ -142,7 +171,7 @@ bool compute_forces(World& w, double dt_hist) {
     // Contact-point velocities: v + ω × r, with r = +arm_a n for a and −arm_b n for b.
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
     const double vbx = eb.vx + eb.w * arm_b * ny, vby = eb.vy - eb.w * arm_b * nx;
-    const double ft = apply_contact_law(w.pair(ea.mat, eb.mat), nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[k]);
+    const double ft = apply_contact_law(PT[ea.mat * nm + eb.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[k]);
     F[k].ta = arm_a * ft;
     F[k].tb = arm_b * ft;
     if (ea.driven | eb.driven) {
@@ -160,7 +189,7 @@ bool compute_forces(World& w, double dt_hist) {
   for (std::int64_t q = ncc; q < ncc + ncs; ++q) {
     Contact& c = C[q];
     const ElemHot& ea = E[c.a];
-    const Segment& sg = w.segs[c.b];
+    const Segment& sg = S[c.b];
     const double ex = sg.wbx - sg.wax, ey = sg.wby - sg.way;
     const double l2 = ex * ex + ey * ey;
     double u = l2 > 0 ? ((ea.x - sg.wax) * ex + (ea.y - sg.way) * ey) / l2 : 0.0;
@@ -169,7 +198,7 @@ bool compute_forces(World& w, double dt_hist) {
     const double rs = ea.r + sg.half_t;
     const double d2 = dx * dx + dy * dy;
     if (d2 >= rs * rs || !(d2 > 0)) {
-      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], w.pair(ea.mat, sg.mat).ks);
+      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], PT[ea.mat * nm + sg.mat].ks);
       continue;
     }
     const double d = std::sqrt(d2);
@@ -177,9 +206,9 @@ bool compute_forces(World& w, double dt_hist) {
     const double delta = rs - d;
     const double arm_a = ea.r - 0.5 * delta;
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
-    const int ob = w.body_slot[sg.body];
-    const double vbx = w.bvx[ob], vby = w.bvy[ob];  // walls translate only
-    const double ft = apply_contact_law(w.pair(ea.mat, sg.mat), nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[q]);
+    const int ob = bslot[sg.body];
+    const double vbx = bvx[ob], vby = bvy[ob];  // walls translate only
+    const double ft = apply_contact_law(PT[ea.mat * nm + sg.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     c.w_bnd += (F[q].fx * vbx + F[q].fy * vby) * dt_hist;
@@ -190,17 +219,17 @@ bool compute_forces(World& w, double dt_hist) {
   for (std::int64_t q = ncc + ncs; q < ncc + ncs + ncp; ++q) {
     Contact& c = C[q];
     const ElemHot& ea = E[c.a];
-    const Plane& pl = w.planes[c.b];
+    const Plane& pl = PL[c.b];
     const double dist = (ea.x - pl.px) * pl.nx + (ea.y - pl.py) * pl.ny;
     if (dist >= ea.r) {
-      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], w.pair(ea.mat, pl.mat).ks);
+      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], PT[ea.mat * nm + pl.mat].ks);
       continue;
     }
     const double nx = -pl.nx, ny = -pl.ny;
     const double delta = ea.r - dist;
     const double arm_a = ea.r - 0.5 * delta;
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
-    const double ft = apply_contact_law(w.pair(ea.mat, pl.mat), nx, ny, delta, -vax, -vay, dt_hist, c, F[q]);
+    const double ft = apply_contact_law(PT[ea.mat * nm + pl.mat], nx, ny, delta, -vax, -vay, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     bad |= delta > ratio * ea.r;
@@ -216,18 +245,18 @@ bool compute_forces(World& w, double dt_hist) {
 // over the body arrays). Returns the squared skin displacement when fused.
 double gather_kick(World& w, bool kick, bool fuse) {
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
-  const ContactForce* F = w.cforce.data();
-  const double dt = w.params.dt, h = 0.5 * dt, gx = w.params.gx, gy = w.params.gy;
+  const BodyPass P(w);
   double dmax2 = 0;
 #pragma omp parallel for schedule(static) reduction(max : dmax2)
   for (std::int64_t b = 0; b < nb; ++b) {
-    if (w.bkind[b] == BodyKind::Dynamic) {
+    if (P.kind[b] == BodyKind::Dynamic) {
       double fx = 0, fy = 0, tq = 0;
-      for (int k = w.belem0[b], ke = w.belem0[b] + w.belemn[b]; k < ke; ++k) {
+      const double bx = P.x[b], by = P.y[b];
+      for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
         double ex = 0, ey = 0, et = 0;
-        for (int q = w.adj_begin[k]; q < w.adj_begin[k + 1]; ++q) {
-          const std::int32_t ent = w.adj[q];
-          const ContactForce& f = F[ent >> 1];
+        for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
+          const std::int32_t ent = P.adj[q];
+          const ContactForce& f = P.F[ent >> 1];
           // Side b receives −F (negation is exact) and its own torque: a select,
           // not a branch, since the side is random.
           const double sign = (ent & 1) ? -1.0 : 1.0;
@@ -235,21 +264,21 @@ double gather_kick(World& w, bool kick, bool fuse) {
           ey += sign * f.fy;
           et += (ent & 1) ? f.tb : f.ta;
         }
-        const double rx = w.el[k].x - w.bx[b], ry = w.el[k].y - w.by[b];
+        const double rx = P.el[k].x - bx, ry = P.el[k].y - by;
         fx += ex;
         fy += ey;
         tq += et + (rx * ey - ry * ex);
       }
-      w.bfx[b] = fx;
-      w.bfy[b] = fy;
-      w.btq[b] = tq;
+      P.fx[b] = fx;
+      P.fy[b] = fy;
+      P.tq[b] = tq;
       if (kick) {
-        w.bvx[b] += h * (fx * w.binvm[b] + gx);
-        w.bvy[b] += h * (fy * w.binvm[b] + gy);
-        w.bw[b] += h * (tq * w.binvI[b]);
+        P.vx[b] += P.h * (fx * P.im[b] + P.gx);
+        P.vy[b] += P.h * (fy * P.im[b] + P.gy);
+        P.om[b] += P.h * (tq * P.iI[b]);
       }
     }
-    if (fuse) dmax2 = std::max(dmax2, kick_drift_body(w, b, h, dt, gx, gy));
+    if (fuse) dmax2 = std::max(dmax2, kick_drift_body(P, b));
   }
   return dmax2;
 }

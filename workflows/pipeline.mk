@@ -1,0 +1,94 @@
+# The study's DAG as make rules: outlines → shapes → bed → {single, three} installed →
+# cured {open, frozen plug} → loaded → index → report and figures.
+#
+#   make -f workflows/pipeline.mk SCALE=demo            (what `make run` does)
+#   make -f workflows/pipeline.mk SCALE=paper -j2       (the study scale; branches in parallel)
+#
+# Re-running redoes only what changed: every output depends on a stamp file holding its
+# command line and the digests of the scene file and the program, rewritten only when
+# they change (so file times alone never trigger work, and a changed option always does).
+# Every stage runs with --resume: after a kill, make starts the interrupted stage again
+# and it continues from its newest rolling checkpoint.
+
+SHELL   := /bin/bash
+SCALE   ?= demo
+BUILD   ?= build
+RUNS    ?= runs
+THREADS ?= 2
+PYTHON  ?= /usr/bin/python3
+CKPT_S  ?= 60
+R       := $(RUNS)/$(SCALE)
+SCENE   := workflows/scales/$(SCALE).json
+INDEX   := $(R)/index.sqlite
+B       := $(BUILD)
+
+COMMON := --scene $(SCENE) --index $(INDEX) --scale $(SCALE) --threads $(THREADS) --checkpoint-every-s $(CKPT_S)
+
+FIT_CMD      = $(B)/pilebed-fit --index $(INDEX) --threads $(THREADS) --out $@
+DEPOSIT_CMD  = $(B)/pilebed-deposit --shapes $(R)/shapes.h5 $(COMMON) --out $@ --resume
+INSTALL_CMD  = $(B)/pilebed-install --in $(R)/bed.h5 $(COMMON) --out $@ --resume
+CURE_CMD     = $(B)/pilebed-cure --in $< $(COMMON) --out $@ --resume
+LOAD_CMD     = $(B)/pilebed-load --in $< $(COMMON) --out $@ --resume
+
+.PHONY: all report FORCE
+all: report
+report: $(R)/report.md
+
+# A stamp: the command and the digests it must be redone for. $(1): the command text,
+# $(2): the program. When it changes, the stage's rolling checkpoints are stale: removed.
+define stamp
+@mkdir -p $(@D)
+@{ printf '%s\n' '$(1)'; sha256sum $(SCENE) $(2) | cut -c1-64; } > $@.tmp
+@if cmp -s $@.tmp $@; then rm -f $@.tmp; else mv -f $@.tmp $@; rm -f $(@D)/$(basename $(@F)).partial.h5 $(@D)/$(basename $(@F)).*.partial.h5; fi
+endef
+
+$(R)/shapes.stamp: FORCE ; $(call stamp,$(FIT_CMD),$(B)/pilebed-fit)
+$(R)/shapes.h5: $(R)/shapes.stamp
+	$(FIT_CMD)
+
+$(R)/bed.stamp: FORCE ; $(call stamp,$(DEPOSIT_CMD),$(B)/pilebed-deposit)
+$(R)/bed.h5: $(R)/shapes.h5 $(R)/bed.stamp
+	$(DEPOSIT_CMD)
+
+# Installation: the single pile, and the three-pile row that both row cases share.
+$(R)/single_open/installed.stamp: FORCE ; $(call stamp,$(INSTALL_CMD) --case single_open --set pile.layout=single,$(B)/pilebed-install)
+$(R)/single_open/installed.h5: $(R)/bed.h5 $(R)/single_open/installed.stamp
+	$(INSTALL_CMD) --case single_open --set pile.layout=single
+
+$(R)/three/installed.stamp: FORCE ; $(call stamp,$(INSTALL_CMD) --case three_open --set pile.layout=three,$(B)/pilebed-install)
+$(R)/three/installed.h5: $(R)/bed.h5 $(R)/three/installed.stamp
+	$(INSTALL_CMD) --case three_open --set pile.layout=three
+
+# Curing: open ends, and the frozen plug (closed end) on the same installed row.
+$(R)/single_open/cured.stamp: FORCE ; $(call stamp,$(CURE_CMD) --case single_open --set pile.layout=single,$(B)/pilebed-cure)
+$(R)/single_open/cured.h5: $(R)/single_open/installed.h5 $(R)/single_open/cured.stamp
+	$(CURE_CMD) --case single_open --set pile.layout=single
+
+$(R)/three_open/cured.stamp: FORCE ; $(call stamp,$(CURE_CMD) --case three_open --set pile.layout=three,$(B)/pilebed-cure)
+$(R)/three_open/cured.h5: $(R)/three/installed.h5 $(R)/three_open/cured.stamp
+	@mkdir -p $(@D)
+	$(CURE_CMD) --case three_open --set pile.layout=three
+
+$(R)/three_closed/cured.stamp: FORCE ; $(call stamp,$(CURE_CMD) --case three_closed --set pile.layout=three --set cure.plug=frozen,$(B)/pilebed-cure)
+$(R)/three_closed/cured.h5: $(R)/three/installed.h5 $(R)/three_closed/cured.stamp
+	@mkdir -p $(@D)
+	$(CURE_CMD) --case three_closed --set pile.layout=three --set cure.plug=frozen
+
+# Loading: every case pushed a further 0.1 D; capacities go to the index.
+CASE_LAYOUT_single_open  := single
+CASE_LAYOUT_three_open   := three
+CASE_LAYOUT_three_closed := three
+define load_rule
+$(R)/$(1)/loaded.stamp: FORCE ; $$(call stamp,$$(LOAD_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1)),$(B)/pilebed-load)
+$(R)/$(1)/loaded.h5: $(R)/$(1)/cured.h5 $(R)/$(1)/loaded.stamp
+	$$(LOAD_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1))
+endef
+$(foreach c,single_open three_open three_closed,$(eval $(call load_rule,$(c))))
+
+LOADED := $(R)/single_open/loaded.h5 $(R)/three_open/loaded.h5 $(R)/three_closed/loaded.h5
+
+# The report: Table 2 beside the study's, ratios, energy errors, wall times, figures.
+$(R)/report.md: $(LOADED) workflows/report.py workflows/figures/figures.py
+	$(PYTHON) workflows/report.py --runs $(R) --index $(INDEX) --query $(B)/pilebed-query --out $@
+
+FORCE:
