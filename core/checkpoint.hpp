@@ -47,7 +47,8 @@ struct Provenance {
   bool partial = false;                  // a rolling checkpoint of an unfinished run
 };
 
-// A Provenance for `stage` with version, revision, thread count and the current time filled in.
+// A Provenance for `stage` with program version, git revision and thread count filled in (`created`
+// is left empty, so that each write stamps its own time).
 Provenance make_provenance(const std::string& stage, const std::string& scene_digest = {},
                            const std::string& parent_digest = {}, std::uint64_t seed = 0);
 

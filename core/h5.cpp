@@ -1,6 +1,5 @@
 #include "core/h5.hpp"
 
-#include <dirent.h>
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/stat.h>
@@ -322,9 +321,11 @@ std::string read_string_value(const std::string& file, const std::string& where,
   if (H5Tget_class(type) != H5T_STRING) throw InputError(file, where, "a string", describe_type(type));
   if (H5Sget_simple_extent_npoints(space) != 1)
     throw InputError(file, where, "a single string", "shape " + shape_str(space_shape(space)));
+  // Memory types copy the stored character set: HDF5 has no conversion between ASCII and UTF-8.
   if (H5Tis_variable_str(type) > 0) {
     Tmp mt(H5Tcopy(H5T_C_S1));
     H5Tset_size(mt, H5T_VARIABLE);
+    H5Tset_cset(mt, H5Tget_cset(type));
     char* p = nullptr;
     if (read(mt.id, &p) < 0) throw InputError(file, where, "a readable string", h5_cause());
     std::string s = p ? p : "";
@@ -335,6 +336,7 @@ std::string read_string_value(const std::string& file, const std::string& where,
   Tmp mt(H5Tcopy(H5T_C_S1));
   H5Tset_size(mt, n);
   H5Tset_strpad(mt, H5T_STR_NULLPAD);
+  H5Tset_cset(mt, H5Tget_cset(type));
   std::vector<char> buf(n + 1, '\0');
   if (read(mt.id, buf.data()) < 0) throw InputError(file, where, "a readable string", h5_cause());
   return std::string(buf.data(), strnlen(buf.data(), n));
