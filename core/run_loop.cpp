@@ -91,6 +91,22 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
 
   Provenance rp = prov;
   rp.partial = true;
+  const std::int64_t ledger_every = opt.ledger_every > 0 ? opt.ledger_every : std::max<std::int64_t>(1, (target - start) / 400);
+  auto record_ledger = [&]() {
+    const Ledger& L = evaluate_ledger(w);
+    auto& S = state.series;
+    S["ledger_step"].push_back(static_cast<double>(w.step));
+    S["ledger_time"].push_back(w.time);
+    S["ledger_e_pot"].push_back(L.e_pot - L.e_pot0);
+    S["ledger_e_kin"].push_back(L.e_kin - L.e_kin0);
+    S["ledger_e_strain"].push_back(L.e_strain - L.e_strain0);
+    S["ledger_d_visc"].push_back(L.d_visc);
+    S["ledger_d_fric"].push_back(L.d_fric);
+    S["ledger_w_bnd"].push_back(L.w_bnd);
+    S["ledger_err_abs"].push_back(L.err_abs);
+    S["ledger_err_rel"].push_back(L.err_rel);
+  };
+  if (w.step == start && !state.series.count("ledger_step")) record_ledger();
   const Clock::time_point t0 = Clock::now();
   Clock::time_point last_ckpt = t0;
   while (w.step < target) {
@@ -104,8 +120,10 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
       std::int64_t n = std::min<std::int64_t>(target - w.step, kChunk);
       if (opt.checkpoint_every_steps > 0)
         n = std::min(n, opt.checkpoint_every_steps - w.step % opt.checkpoint_every_steps);
+      n = std::min(n, ledger_every - (w.step - start) % ledger_every);
       advance(w, n);
     }
+    if ((w.step - start) % ledger_every == 0 || w.step == target) record_ledger();
     bool wrote = false;
     if (rolling && w.step < target) {
       const bool by_steps = opt.checkpoint_every_steps > 0 && w.step % opt.checkpoint_every_steps == 0;

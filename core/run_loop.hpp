@@ -41,6 +41,9 @@ struct RunOptions {
   // ... and/or whenever this much wall time has passed since the last one (0: never).
   double checkpoint_every_seconds = 0;
   std::string checkpoint_path;  // the rolling file; empty: no rolling checkpoints
+  // The energy ledger is appended to the stage's series (ledger_step, ledger_time, ledger_e_pot, ...;
+  // study Fig. 6) every this many steps of the run and at its end; 0: about 400 rows a run.
+  std::int64_t ledger_every = 0;
   std::string label;            // for progress lines; empty: the stage name
   // Runs after every step; may change the World (a loading ramp, say) and record into the state.
   std::function<void(World&, StageState&)> after_step;

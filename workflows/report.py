@@ -1,0 +1,136 @@
+#!/usr/bin/env python3
+"""The run report: the study's Table 2 beside this run's, ratios, energy errors, wall times, figures.
+
+Every number comes from the SQLite index (the capacities, ledgers and timings the stages recorded);
+the figures come from the checkpoints. Written next to the figures as report.md.
+
+usage: report.py --runs RUNS/SCALE --index INDEX --out report.md [--query pilebed-query]
+"""
+import argparse
+import os
+import sqlite3
+import subprocess
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "figures"))
+import figures  # noqa: E402
+
+# The study's Table 2 (kN per metre), for comparison only: different particles and bed.
+STUDY = {
+    "single_open": {"R_t": 28412, "R_p": 25504, "R_s": 2870},
+    "three_open": {"R_t": 23054, "R_p": 21360, "R_s": 1503},
+    "three_closed": {"R_t": 19185, "R_p": 15400, "R_s": 3785},
+}
+CASES = ["single_open", "three_open", "three_closed"]
+Q_T = 7000.0  # kN/m², the load-test average the study quotes
+
+
+def rows(db, sql, args=()):
+    cur = db.execute(sql, args)
+    cols = [c[0] for c in cur.description]
+    return [dict(zip(cols, r)) for r in cur.fetchall()]
+
+
+def fmt(v, digits=0):
+    if v is None:
+        return "–"
+    return f"{v:,.{digits}f}"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--runs", required=True)
+    ap.add_argument("--index", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--query", default=None, help="pilebed-query binary (its table2 output is embedded verbatim)")
+    a = ap.parse_args()
+
+    if not os.path.exists(a.index):
+        sys.exit(f"report.py: {a.index}: expected the run index (SQLite), it does not exist")
+    db = sqlite3.connect(f"file:{a.index}?mode=ro", uri=True)
+
+    t2 = {r["case_name"]: r for r in rows(db, "SELECT * FROM table2 ORDER BY bed_run_id DESC")}
+    caps = {r["case_name"]: r for r in rows(db, "SELECT * FROM case_capacities ORDER BY bed_run_id DESC")}
+    missing = [c for c in CASES if c not in t2]
+    if missing:
+        sys.exit(f"report.py: {a.index}: table2: expected the cases {', '.join(CASES)}; missing {', '.join(missing)}")
+    gr = rows(db, "SELECT * FROM group_ratios ORDER BY bed_run_id DESC LIMIT 1")
+    gr = gr[0] if gr else {}
+    scale = t2["single_open"]["scale"]
+    D = figures.pile_diameter(a.runs)
+
+    figdir = os.path.join(os.path.dirname(os.path.abspath(a.out)), "figures")
+    os.makedirs(figdir, exist_ok=True)
+    made = figures.make_all(a.runs, a.index, figdir)
+
+    out = []
+    w = out.append
+    w(f"# pilebed report — scale `{scale}`\n")
+    w(f"Index: `{os.path.relpath(a.index, os.path.dirname(os.path.abspath(a.out)))}`; every number below is a query on it.\n")
+    w("## Table 2: tip resistance at settlement 0.1 D (kN per metre of thickness)\n")
+    w("| | " + " | ".join(c.replace("_", ", ") for c in CASES) + " |")
+    w("|---|" + "---|" * len(CASES))
+    for key, label in (("R_t", "R_t = R_p + R_s"), ("R_p", "R_p"), ("R_s", "R_s")):
+        ratio_key = key + "_ratio"
+        cells = []
+        for c in CASES:
+            r = t2[c]
+            cells.append(f"{fmt(r[key] / 1e3)} ({fmt(r[ratio_key], 2)})")
+        w(f"| {label}, this run | " + " | ".join(cells) + " |")
+        base = STUDY["single_open"][key]
+        w(f"| {label}, study | " + " | ".join(f"{fmt(STUDY[c][key])} ({STUDY[c][key] / base:.2f})" for c in CASES) + " |")
+    w("\nRatios in brackets are to the single open pile on the same bed.\n")
+
+    w("## Decomposition and design values (reported pile: single or centre)\n")
+    w("| case | R_p | R_fi | W | R_s = R_fi + W | R_s direct | R_fe | R_t = R_p + R_s + R_fe | R_p/R_t | q_u (kN/m²) | q_u / q_t |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|")
+    for c in CASES:
+        r = caps[c]
+        rt = r["R_t"]
+        qu = rt / D / 1e3
+        w(f"| {c} | {fmt(r['R_p'] / 1e3)} | {fmt(r['R_fi'] / 1e3)} | {fmt(r['W'] / 1e3)} | {fmt(r['R_s'] / 1e3)} | "
+          f"{fmt(r['R_s_direct'] / 1e3)} | {fmt(r['R_fe'] / 1e3)} | {fmt(rt / 1e3)} | {r['R_p'] / rt:.2f} | {fmt(qu)} | {qu / Q_T:.2f} |")
+    w(f"\nkN per metre; q_u = R_t / (D · 1 m) with D = {D} m; q_t = {Q_T:,.0f} kN/m² is the load-test average the study quotes. "
+      "The study reports R_p/R_t between 0.85 and 0.90 for the single open pile. R_s direct is the force carried across "
+      "the tip plane inside the pipe; its difference from R_fi + W measures how far the plug is from static equilibrium.\n")
+
+    w("## Group-pile reduction ratios (centre pile of the row ÷ single pile, same bed)\n")
+    w("| | R_t = R_p + R_s + R_fe | R_p + R_s | study (R_p + R_s) |")
+    w("|---|---|---|---|")
+    w(f"| three-pile, open | {fmt(gr.get('three_open_R_t_ratio'), 2)} | {fmt(gr.get('three_open_R_p_plus_R_s_ratio'), 2)} | 0.81 |")
+    w(f"| three-pile, closed | {fmt(gr.get('three_closed_R_t_ratio'), 2)} | {fmt(gr.get('three_closed_R_p_plus_R_s_ratio'), 2)} | 0.68 |")
+    w("")
+
+    w("## Every stage: energy balance and wall time\n")
+    w("| run | case | stage | steps | wall time (s) | W_boundary (J) | D_visc (J) | D_fric (J) | err (J) | err / turnover |")
+    w("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows(db, """SELECT r.run_id, COALESCE(c.name, '(shared)') AS case_name, r.stage, r.steps, r.wall_time_s,
+                                l.w_boundary, l.d_visc, l.d_fric, l.err_abs, l.err_rel
+                         FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id
+                         LEFT JOIN ledger l ON l.run_id = r.run_id
+                         WHERE r.status = 'ok' ORDER BY r.run_id"""):
+        er = f"{100 * r['err_rel']:.2f}%" if r["err_rel"] is not None else "–"
+        w(f"| {r['run_id']} | {r['case_name']} | {r['stage']} | {fmt(r['steps'])} | {fmt(r['wall_time_s'], 1)} | "
+          f"{fmt(r['w_boundary'], 1)} | {fmt(r['d_visc'], 1)} | {fmt(r['d_fric'], 1)} | {fmt(r['err_abs'], 2)} | {er} |")
+    w("\nThe yardstick of a published 2D DEM pile study for a quasi-static run: energy residual within 5%.\n")
+
+    if a.query and os.path.exists(a.query):
+        res = subprocess.run([a.query, "--index", a.index, "table2"], capture_output=True, text=True)
+        if res.returncode == 0:
+            w("## The same table from `pilebed-query table2`\n")
+            w("```\n" + res.stdout.rstrip() + "\n```\n")
+
+    w("## Figures\n")
+    for title, path in made:
+        rel = os.path.relpath(path, os.path.dirname(os.path.abspath(a.out)))
+        w(f"### {title}\n\n![{title}]({rel})\n")
+
+    tmp = a.out + ".tmp"
+    with open(tmp, "w") as f:
+        f.write("\n".join(out) + "\n")
+    os.replace(tmp, a.out)
+    print(f"report: {a.out} ({len(made)} figures in {figdir})")
+
+
+if __name__ == "__main__":
+    main()
