@@ -1,0 +1,215 @@
+// The tiny workflow end to end (workflows/pipeline.mk): make runs the whole DAG;
+// the index holds the three cases, the report's numbers are the index's, the
+// figures are real images; a run killed mid-stage and re-made, and a make -j2
+// run, give the same numbers as an uninterrupted -j1 run.
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstring>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#ifndef PILEBED_SOURCE_DIR
+#define PILEBED_SOURCE_DIR "."
+#endif
+#ifndef PILEBED_BINARY_DIR
+#define PILEBED_BINARY_DIR "build"
+#endif
+
+namespace fs = std::filesystem;
+
+namespace {
+
+fs::path scratch() {
+  static const fs::path p = [] {
+    fs::path d = fs::temp_directory_path() / ("pilebed-workflow-" + std::to_string(::getpid()));
+    fs::create_directories(d);
+    return d;
+  }();
+  return p;
+}
+
+std::string make_cmd(const fs::path& runs, const std::string& extra = "") {
+  return "make --no-print-directory -C '" PILEBED_SOURCE_DIR "' -f workflows/pipeline.mk SCALE=tiny THREADS=1 CKPT_S=1 "
+         "BUILD='" PILEBED_BINARY_DIR "' RUNS='" + runs.string() + "' " + extra + " > '" + (runs.string() + ".log") +
+         "' 2>&1";
+}
+
+bool have_tools() {
+  return fs::exists(fs::path(PILEBED_BINARY_DIR) / "pilebed-load") && std::system("command -v make >/dev/null") == 0 &&
+         fs::exists("/usr/bin/python3");
+}
+
+// Rows of a query as text, for exact comparison between runs.
+std::vector<std::string> query(const fs::path& db, const std::string& sql) {
+  sqlite3* h = nullptr;
+  std::vector<std::string> out;
+  if (sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+    sqlite3_close(h);
+    return out;
+  }
+  sqlite3_stmt* st = nullptr;
+  if (sqlite3_prepare_v2(h, sql.c_str(), -1, &st, nullptr) == SQLITE_OK) {
+    while (sqlite3_step(st) == SQLITE_ROW) {
+      std::string row;
+      for (int i = 0; i < sqlite3_column_count(st); ++i) {
+        const unsigned char* t = sqlite3_column_text(st, i);
+        char buf[64];
+        if (sqlite3_column_type(st, i) == SQLITE_FLOAT) {
+          std::snprintf(buf, sizeof buf, "%.17g", sqlite3_column_double(st, i));
+          row += buf;
+        } else {
+          row += t ? reinterpret_cast<const char*>(t) : "NULL";
+        }
+        row += "|";
+      }
+      out.push_back(row);
+    }
+  }
+  sqlite3_finalize(st);
+  sqlite3_close(h);
+  return out;
+}
+
+// The numbers that must not depend on how the run was made: capacities by case and kind.
+const char* kCapacities =
+    "SELECT c.name, k.kind, k.pile_index, k.settlement_m, k.R_p, k.R_fi, k.W, k.R_s_direct, k.R_fe, k.R_t "
+    "FROM capacities k JOIN runs r ON r.run_id = k.run_id JOIN cases c ON c.case_id = r.case_id "
+    "WHERE r.status = 'ok' ORDER BY c.name, k.kind, k.pile_index";
+
+// PNG: signature and IHDR size.
+bool png_size(const fs::path& p, unsigned* w, unsigned* h) {
+  std::ifstream f(p, std::ios::binary);
+  unsigned char b[24];
+  if (!f.read(reinterpret_cast<char*>(b), 24)) return false;
+  const unsigned char sig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (std::memcmp(b, sig, 8) != 0 || std::memcmp(b + 12, "IHDR", 4) != 0) return false;
+  *w = (b[16] << 24) | (b[17] << 16) | (b[18] << 8) | b[19];
+  *h = (b[20] << 24) | (b[21] << 16) | (b[22] << 8) | b[23];
+  return true;
+}
+
+struct Reference {
+  bool ok = false;
+  std::vector<std::string> capacities;
+};
+
+Reference& reference() {
+  static Reference ref = [] {
+    Reference r;
+    const fs::path runs = scratch() / "a";
+    if (std::system(make_cmd(runs).c_str()) != 0) return r;
+    r.capacities = query(runs / "tiny" / "index.sqlite", kCapacities);
+    r.ok = true;
+    return r;
+  }();
+  return ref;
+}
+
+}  // namespace
+
+void end_to_end() {
+  const Reference& ref = reference();
+  const fs::path r = scratch() / "a" / "tiny";
+  ASSERT_TRUE(ref.ok) << "make failed; see " << (scratch() / "a.log");
+  const fs::path db = r / "index.sqlite";
+  // Three cases, each with an ok load run and both capacity kinds for the reported pile.
+  EXPECT_EQ(query(db, "SELECT name FROM cases ORDER BY name"),
+            (std::vector<std::string>{"single_open|", "three_closed|", "three_open|"}));
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM table2").at(0), "3|");
+  EXPECT_EQ(ref.capacities.size() >= 6, true);
+  // Every stage of every branch is in the index and succeeded.
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM runs WHERE status = 'ok'").at(0), "10|");  // fit, deposit, 2 installs, 3 cures, 3 loads
+  // The report's Table 2 numbers are the index's (formatted as the report formats them).
+  std::ifstream rep(r / "report.md");
+  ASSERT_TRUE(rep.good());
+  std::stringstream ss;
+  ss << rep.rdbuf();
+  const std::string text = ss.str();
+  for (const std::string& row : query(db, "SELECT printf('%,d', CAST(ROUND(R_t / 1000.0) AS INTEGER)), printf('%.2f', R_t_ratio) FROM table2")) {
+    const auto bar = row.find('|');
+    const std::string rt = row.substr(0, bar), ratio = row.substr(bar + 1, row.size() - bar - 2);
+    EXPECT_NE(text.find(rt + " (" + ratio + ")"), std::string::npos) << "report lacks " << rt << " (" << ratio << ")";
+  }
+  // Figures: PNG and PDF of each, images of a sensible size.
+  int pngs = 0;
+  for (const auto& e : fs::directory_iterator(r / "figures")) {
+    if (e.path().extension() != ".png") continue;
+    unsigned w = 0, h = 0;
+    ASSERT_TRUE(png_size(e.path(), &w, &h)) << e.path();
+    EXPECT_GE(w, 400u) << e.path();
+    EXPECT_GE(h, 250u) << e.path();
+    EXPECT_TRUE(fs::exists(fs::path(e.path()).replace_extension(".pdf"))) << e.path();
+    ++pngs;
+  }
+  EXPECT_GE(pngs, 6);
+}
+
+void killed_and_remade() {
+  const Reference& ref = reference();
+  ASSERT_TRUE(ref.ok);
+  const fs::path runs = scratch() / "b";
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    ::execl("/bin/sh", "sh", "-c", make_cmd(runs).c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  // Wait for installation to begin, let it write a rolling checkpoint, then kill the stage.
+  const fs::path inst = runs / "tiny" / "single_open" / "installed.partial.h5";
+  bool killed = false;
+  for (int i = 0; i < 1200 && !killed; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (fs::exists(inst)) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(300));
+      killed = std::system(("pkill -KILL -f 'pilebed-install.*" + runs.string() + "'").c_str()) == 0;
+    }
+  }
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  EXPECT_TRUE(killed) << "the installation stage was not caught running";
+  ASSERT_EQ(std::system(make_cmd(runs).c_str()), 0) << "re-make failed; see " << runs << ".log";
+  EXPECT_EQ(query(runs / "tiny" / "index.sqlite", kCapacities), ref.capacities);
+}
+
+void parallel_make() {
+  const Reference& ref = reference();
+  ASSERT_TRUE(ref.ok);
+  const fs::path runs = scratch() / "c";
+  ASSERT_EQ(std::system(make_cmd(runs, "-j2").c_str()), 0) << "make -j2 failed; see " << runs << ".log";
+  EXPECT_EQ(query(runs / "tiny" / "index.sqlite", kCapacities), ref.capacities);
+  // No row lost: as many ok runs as the -j1 run.
+  EXPECT_EQ(query(runs / "tiny" / "index.sqlite", "SELECT stage, COUNT(*) FROM runs WHERE status='ok' GROUP BY stage ORDER BY stage"),
+            query(scratch() / "a" / "tiny" / "index.sqlite",
+                  "SELECT stage, COUNT(*) FROM runs WHERE status='ok' GROUP BY stage ORDER BY stage"));
+}
+
+// One test, three makes in sequence (a reference run, a killed and re-made run,
+// a -j2 run): CTest runs each test in its own process, so a shared reference
+// would otherwise be made once per test.
+TEST(WorkflowTiny, EndToEndThenKilledThenParallel) {
+  if (!have_tools()) GTEST_SKIP() << "stage binaries, make or /usr/bin/python3 missing";
+  {
+    SCOPED_TRACE("end to end");
+    end_to_end();
+  }
+  if (HasFatalFailure()) return;
+  {
+    SCOPED_TRACE("killed and re-made");
+    killed_and_remade();
+  }
+  {
+    SCOPED_TRACE("make -j2");
+    parallel_make();
+  }
+  std::error_code ec;
+  if (!HasFailure()) fs::remove_all(scratch(), ec);
+}

@@ -1,0 +1,232 @@
+"""Figures of a pipeline run, read from the stage checkpoints (h5py) and the index.
+
+Each figure is written as PNG and PDF and is meant to be read without the code: titles say
+what is plotted, axes carry units, legends name the cases.
+
+  Fig. 8  load–settlement with R_p/R_t          (loaded.h5: settlement, p<i>_R_t, p<i>_R_p)
+  Fig. 6  energy ledger over steps, every stage  (*.h5: ledger_* series)
+  Fig. 5  tip force while curing                 (cured.h5: time, p<i>_R_p)
+  Fig. 9  contact forces around the tips at max R_t, three cases side by side (loaded.h5: snap_*)
+  Fig. 10 particle displacement during loading, contour maps (loaded.h5: disp_*)
+  driving resistance against depth               (installed.h5: depth, p<i>_*)
+
+Series names are documented in results_schema/checkpoint.md and the stage sources.
+"""
+import json
+import os
+
+import h5py
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+CASES = [("single_open", "single, open"), ("three_open", "three-pile centre, open"),
+         ("three_closed", "three-pile centre, closed (frozen plug)")]
+COLOURS = {"single_open": "tab:blue", "three_open": "tab:orange", "three_closed": "tab:green"}
+
+
+def _state(path):
+    """(meta dict, series dict) of a checkpoint's stage state."""
+    with h5py.File(path, "r") as f:
+        raw = f["/pilebed/stage/meta"][()]
+        meta = json.loads(raw.decode() if isinstance(raw, bytes) else raw)
+        series = {k: np.asarray(v[()]) for k, v in f["/pilebed/stage/series"].items()}
+    return meta, series
+
+
+def _case_file(runs, case, stage):
+    sub = "three" if (case != "single_open" and stage == "installed") else case
+    return os.path.join(runs, sub, f"{stage}.h5")
+
+
+def _reported(meta):
+    return int(meta.get("piles", {}).get("reported", 0))
+
+
+def pile_diameter(runs):
+    meta, _ = _state(_case_file(runs, "single_open", "loaded"))
+    return float(meta["piles"]["diameter"])
+
+
+def _save(fig, figdir, name):
+    png = os.path.join(figdir, name + ".png")
+    fig.savefig(png, dpi=130)
+    fig.savefig(os.path.join(figdir, name + ".pdf"))
+    plt.close(fig)
+    return png
+
+
+def load_settlement(runs, figdir):
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for case, label in CASES:
+        meta, s = _state(_case_file(runs, case, "loaded"))
+        p = f"p{_reported(meta)}_"
+        st = s["settlement"] * 1e3
+        ax.plot(st, s[p + "R_t"] / 1e3, color=COLOURS[case], label=label + ": R_t")
+        ax.plot(st, s[p + "R_p"] / 1e3, color=COLOURS[case], ls="--", label=label + ": R_p")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(np.abs(s[p + "R_t"]) > 0, s[p + "R_p"] / s[p + "R_t"], np.nan)
+        ax2.plot(st, ratio, color=COLOURS[case], label=label)
+    ax.set_xlabel("settlement during loading (mm)")
+    ax.set_ylabel("resistance (kN per m)")
+    ax.set_title("Load–settlement (study Fig. 8)")
+    ax.legend(fontsize=7)
+    ax2.set_xlabel("settlement during loading (mm)")
+    ax2.set_ylabel("R_p / R_t (-)")
+    ax2.axhspan(0.85, 0.90, color="0.85", label="study, single open: 0.85–0.90")
+    ax2.set_ylim(0, 1.1)
+    ax2.set_title("Share of the pipe tip in the tip resistance")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, figdir, "fig8_load_settlement")
+
+
+def energy_ledger(runs, figdir):
+    stages = [("bed", os.path.join(runs, "bed.h5"))]
+    for case, _ in CASES:
+        for st in ("installed", "cured", "loaded"):
+            p = _case_file(runs, case, st)
+            if case != "single_open" and st == "installed":
+                if case == "three_closed":
+                    continue
+                stages.append(("three: installed", p))
+            else:
+                stages.append((f"{case}: {st}", p))
+    n = len(stages)
+    cols = 4
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.0 * rows), squeeze=False)
+    terms = [("ledger_w_bnd", "W boundary"), ("ledger_e_pot", "ΔE pot"), ("ledger_e_kin", "ΔE kin"),
+             ("ledger_e_strain", "ΔE strain"), ("ledger_d_visc", "D visc"), ("ledger_d_fric", "D fric"),
+             ("ledger_err_abs", "error")]
+    for i, (title, path) in enumerate(stages):
+        ax = axes[i // cols][i % cols]
+        _, s = _state(path)
+        if "ledger_step" not in s:
+            ax.set_title(title + " (no ledger)")
+            continue
+        for key, lab in terms:
+            ax.plot(s["ledger_step"], s[key] / 1e3, label=lab, lw=1.2 if key != "ledger_err_abs" else 2)
+        err = s["ledger_err_rel"][-1] * 100 if len(s["ledger_err_rel"]) else float("nan")
+        ax.set_title(f"{title}: err {err:.2f}%", fontsize=9)
+        ax.set_xlabel("step")
+        ax.set_ylabel("kJ per m")
+        if i == 0:
+            ax.legend(fontsize=6)
+    for j in range(n, rows * cols):
+        axes[j // cols][j % cols].axis("off")
+    fig.suptitle("Energy ledger of every stage (study Fig. 6): W = ΔE_pot + ΔE_kin + ΔE_strain + D_visc + D_fric + error")
+    fig.tight_layout()
+    return _save(fig, figdir, "fig6_energy_ledger")
+
+
+def tip_force_curing(runs, figdir):
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for case, label in CASES:
+        meta, s = _state(_case_file(runs, case, "cured"))
+        p = f"p{_reported(meta)}_"
+        ax.plot(s["time"], s[p + "R_p"] / 1e3, color=COLOURS[case], label=label)
+    ax.set_xlabel("time held static (s)")
+    ax.set_ylabel("vertical force on the tip elements (kN per m)")
+    ax.set_title("Tip force while curing (study Fig. 5)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, figdir, "fig5_tip_force_curing")
+
+
+def _walls(ax, meta):
+    piles = meta.get("piles", {})
+    tip = piles.get("tip_y_installed")
+    for p in piles.get("pipes", []):
+        half = p["diameter"] / 2 - p["thickness"] / 2
+        for x in (p["x"] - half, p["x"] + half):
+            if tip is not None:
+                ax.plot([x, x], [tip, tip + p["length"]], color="k", lw=2)
+
+
+def contact_forces(runs, figdir):
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.5), sharey=True)
+    fmax = 0
+    data = []
+    for case, _ in CASES:
+        meta, s = _state(_case_file(runs, case, "loaded"))
+        data.append((meta, s))
+        if len(s.get("snap_f", [])):
+            fmax = max(fmax, float(np.max(s["snap_f"])))
+    for ax, (case, label), (meta, s) in zip(axes, CASES, data):
+        if len(s.get("snap_f", [])) == 0:
+            ax.set_title(label + " (no snapshot)")
+            continue
+        seg = np.stack([np.stack([s["snap_x1"], s["snap_y1"]], 1), np.stack([s["snap_x2"], s["snap_y2"]], 1)], 1)
+        widths = 0.3 + 4.0 * s["snap_f"] / fmax
+        ax.add_collection(LineCollection(seg, linewidths=widths, colors="tab:red"))
+        _walls(ax, meta)
+        ax.set_xlim(min(s["snap_x1"].min(), s["snap_x2"].min()), max(s["snap_x1"].max(), s["snap_x2"].max()))
+        ax.set_ylim(min(s["snap_y1"].min(), s["snap_y2"].min()), max(s["snap_y1"].max(), s["snap_y2"].max()))
+        ax.set_aspect("equal")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    fig.suptitle(f"Contact forces around the tips at maximum R_t (study Fig. 9); line width ∝ force, max {fmax / 1e3:.0f} kN per m")
+    fig.tight_layout()
+    return _save(fig, figdir, "fig9_contact_forces")
+
+
+def displacement(runs, figdir):
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.5), sharey=True)
+    last = None
+    vmax = 0
+    data = []
+    for case, _ in CASES:
+        meta, s = _state(_case_file(runs, case, "loaded"))
+        mag = np.hypot(s["disp_dx"], s["disp_dy"]) * 1e3
+        data.append((meta, s, mag))
+        vmax = max(vmax, float(np.percentile(mag, 99.5)) if len(mag) else 0)
+    for ax, (case, label), (meta, s, mag) in zip(axes, CASES, data):
+        if len(mag) < 3:
+            ax.set_title(label + " (no data)")
+            continue
+        levels = np.linspace(0, max(vmax, 1e-6), 21)
+        last = ax.tricontourf(s["disp_x0"], s["disp_y0"], np.minimum(mag, vmax), levels=levels, cmap="viridis")
+        _walls(ax, meta)
+        ax.set_aspect("equal")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    if last is not None:
+        fig.colorbar(last, ax=axes, label="displacement from start to end of loading (mm)", shrink=0.8)
+    fig.suptitle("Particle displacement during loading (study Fig. 10)")
+    return _save(fig, figdir, "fig10_displacement")
+
+
+def driving_resistance(runs, figdir):
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    for case, label, path in (("single_open", "single, open", _case_file(runs, "single_open", "installed")),
+                              ("three_open", "three-pile row, centre", _case_file(runs, "three_open", "installed"))):
+        meta, s = _state(path)
+        p = f"p{_reported(meta)}_"
+        for key, ls in (("total", "-"), ("R_p", "--"), ("R_fi", ":"), ("R_fe", "-.")):
+            if p + key in s:
+                ax.plot(s[p + key] / 1e3, s["depth"], color=COLOURS[case], ls=ls, label=f"{label}: {key}")
+    ax.invert_yaxis()
+    ax.set_xlabel("driving resistance (kN per m)")
+    ax.set_ylabel("tip depth below the bed surface (m)")
+    ax.set_title("Driving resistance by role during installation")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, figdir, "driving_resistance")
+
+
+def make_all(runs, index, figdir):
+    """All figures; returns [(title, png path)]."""
+    return [
+        ("Load–settlement and R_p/R_t (Fig. 8)", load_settlement(runs, figdir)),
+        ("Energy ledger of every stage (Fig. 6)", energy_ledger(runs, figdir)),
+        ("Tip force while curing (Fig. 5)", tip_force_curing(runs, figdir)),
+        ("Contact forces at maximum R_t (Fig. 9)", contact_forces(runs, figdir)),
+        ("Particle displacement during loading (Fig. 10)", displacement(runs, figdir)),
+        ("Driving resistance against depth", driving_resistance(runs, figdir)),
+    ]
