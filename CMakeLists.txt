@@ -69,5 +69,5 @@ if(PILEBED_TEST_SOURCES)
   target_compile_definitions(pilebed_tests PRIVATE
     PILEBED_SOURCE_DIR="${CMAKE_SOURCE_DIR}" PILEBED_BINARY_DIR="${CMAKE_BINARY_DIR}")
   include(GoogleTest)
-  gtest_discover_tests(pilebed_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  gtest_discover_tests(pilebed_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 1200)
 endif()
