@@ -1,0 +1,84 @@
+// pilebed-cure: holds the installed piles at rest for cure.time (the study's "stabilization period"),
+// recording the vertical force on the tip elements per pile (study Fig. 5), optionally after freezing
+// the soil plug into the pipes (closed end, cure.plug = frozen). Reads stage "install", writes "cure".
+//
+//   pilebed-cure --in installed.h5 --out cured.h5 [--set cure.plug=frozen] [--resume]
+#include <cstdio>
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "core/checkpoint.hpp"
+#include "core/error.hpp"
+#include "core/piles.hpp"
+#include "stages/common/stage_cli.hpp"
+
+namespace {
+std::string fmt(const char* f, double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, f, v);
+  return buf;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace pilebed;
+  return run_stage_main("cure", [&]() -> int {
+    CLI::App app{"Cure the installed piles: optionally freeze the soil plug into the pipes (cure.plug=frozen), then "
+                 "hold the piles at rest for cure.time, recording the tip forces and their convergence.",
+                 "pilebed-cure"};
+    StageOptions opt;
+    add_stage_options(app, opt, true);
+    try {
+      app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+      return app.exit(e) == 0 ? kExitOk : kExitInput;
+    }
+    // The input is checked before the log and the index row are opened: bad input leaves no trace.
+    Checkpoint in = read_checkpoint(opt.in, "install");
+    World w = std::move(in.world);
+    StageState st;
+    st.meta = in.state.meta.is_object() ? in.state.meta : nlohmann::json::object();
+    if (!st.meta.contains("piles"))
+      throw InputError(opt.in, "/pilebed/stage/meta", "the pile layout (key \"piles\") that pilebed-install writes");
+    const PileLayout L = layout_from_json(st.meta["piles"], w, opt.in);
+    StageRun run("cure", opt);
+    const Scene& sc = run.scene();
+
+    const Phase ph = begin_cure(w, L, st, sc.cure);
+    const int frozen = st.meta["plug"]["total"].get<int>();
+    run.log("plug: " + sc.cure.plug + (frozen ? ", " + std::to_string(frozen) + " particles frozen into the pipes" : "") +
+            "; holding " + std::to_string(ph.steps) + " steps (" + fmt("%.4g", st.meta["cure"]["time"].get<double>()) +
+            " s)");
+    RunOptions ro = run.run_options(ph.steps);
+    ro.after_step = ph.after_step;
+    const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
+    if (rr.resumed) run.log("resumed at step " + std::to_string(rr.resumed_at));
+    const CureSummary s = end_cure(w, L, st);
+
+    for (const PileForces& x : s.final)
+      run.log("end of hold: pile " + std::to_string(x.pile) + " tip " + fmt("%.4g", 1e-3 * x.r_p) + " kN/m (left " +
+              fmt("%.4g", 1e-3 * x.r_p_left) + ", right " + fmt("%.4g", 1e-3 * x.r_p_right) + "), R_fi " +
+              fmt("%.4g", 1e-3 * x.r_fi) + ", W " + fmt("%.4g", 1e-3 * x.w) + ", R_plug " + fmt("%.4g", 1e-3 * x.r_plug) +
+              ", R_s " + fmt("%.4g", 1e-3 * x.r_s) + ", R_s_direct " + fmt("%.4g", 1e-3 * x.r_s_direct) +
+              " kN/m (tip force from the soil inside " + fmt("%.4g", 1e-3 * x.r_p_inside) + ")");
+    run.log("convergence of the reported pile's tip force over the last 10% of the hold: change " +
+            fmt("%.3g", 100 * s.tip_rel_change) + "%, range " + fmt("%.3g", 100 * s.tip_rel_range) +
+            "%; quasi-static check (R_s_direct - R_s - R_p_inside)/(R_s + R_p_inside) = " + fmt("%.3g", 100 * s.quasi_static) +
+            "% at the end, " + fmt("%.3g", 100 * s.quasi_static_mean) + "% on the means of the last 10%");
+    const PileForces& r = s.final[L.reported];
+    const std::vector<Metric> metrics = {
+        {"tip_force_rel_change_last10pct", s.tip_rel_change, "-"},
+        {"tip_force_rel_range_last10pct", s.tip_rel_range, "-"},
+        {"quasi_static_err", s.quasi_static, "-"},
+        {"quasi_static_err_mean_last10pct", s.quasi_static_mean, "-"},
+        {"frozen_particles", static_cast<double>(s.frozen), "-"},
+        {"R_p_end", r.r_p, "N/m"},
+        {"R_s_end", r.r_s, "N/m"},
+        {"R_s_direct_end", r.r_s_direct, "N/m"},
+    };
+    run.finish(w, st, rr.end_step - rr.start_step, metrics, {}, {ro.checkpoint_path});
+    return kExitOk;
+  });
+}

@@ -1,0 +1,668 @@
+// Piles: layout geometry, wall roles, the tip-resistance decomposition on configurations with known
+// answers, the frozen plug, and a short install → cure → load on a small bed (core/piles.hpp).
+#include <gtest/gtest.h>
+#include <omp.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <random>
+#include <tuple>
+
+#include "core/checkpoint.hpp"
+#include "core/engine.hpp"
+#include "core/error.hpp"
+#include "core/piles.hpp"
+#include "core/run_loop.hpp"
+
+namespace pilebed {
+namespace {
+
+constexpr int kSoil = 0, kBoundary = 1, kPile = 2;
+
+// These worlds hold tens to hundreds of bodies: one thread steps them fastest, and on shared cores
+// a second thread mostly waits at barriers. Results do not depend on it (SameNumbersOnOneAndTwoThreads).
+struct Threads {
+  int prev;
+  explicit Threads(int n) : prev(omp_get_max_threads()) { omp_set_num_threads(n); }
+  ~Threads() { omp_set_num_threads(prev); }
+};
+constexpr double kRho = 2640;
+// Normal stiffness of every pair, N/m, and the time step: the lightest clump (two 22 mm discs) has a
+// critical step of 2.0e-4 s at this stiffness, so 4e-5 s keeps the engine's safety factor 0.25.
+constexpr double kKn = 1e8, kDt = 4e-5;
+
+// Three materials with the study's structure (wall governs against soil, boundary against all) at a
+// stiffness that lets a test step at 4e-5 s. h ≈ 0.1 damping: the statics do not depend on it, and
+// the tests reach them sooner.
+World three_materials(double mu_soil = std::tan(23 * M_PI / 180), double mu_pile = std::tan(23 * M_PI / 180),
+                      double cn = 5.5e3, double cs = 2.7e3) {
+  World w;
+  const ContactParams soil{kKn, kKn / 4, cn, cs, mu_soil};
+  const ContactParams bnd{kKn, kKn / 4, cn, cs, std::tan(5 * M_PI / 180)};
+  const ContactParams pile{kKn, kKn / 4, cn, cs, mu_pile};
+  // rows: soil, boundary, pile
+  w.set_materials(3, {soil, bnd, pile, bnd, bnd, bnd, pile, bnd, pile});
+  w.params.dt = kDt;
+  w.params.skin = 0.01;
+  return w;
+}
+
+int add_disc(World& w, double x, double y, double r, BodyKind kind = BodyKind::Dynamic, int mat = kSoil) {
+  const double m = kRho * M_PI * r * r;
+  return w.add_body(kind, x, y, 0.0, m, 0.5 * m * r * r, {0.0}, {0.0}, {r}, {mat});
+}
+
+// Two equal discs s apart (element-sum mass properties: enough for a test bed).
+int add_clump(World& w, double x, double y, double th, double r, double s) {
+  const double m1 = kRho * M_PI * r * r;
+  const double I = 2 * (0.5 * m1 * r * r + m1 * 0.25 * s * s);
+  return w.add_body(BodyKind::Dynamic, x, y, th, 2 * m1, I, {-s / 2, s / 2}, {0.0, 0.0}, {r, r}, {kSoil, kSoil});
+}
+
+// Fixed circles of radius rb along the bottom and both sides of a chamber whose inside is
+// [0, width] × [0, height].
+void add_box(World& w, double width, double height, double rb = 0.05) {
+  for (double x = -rb; x <= width + rb + 1e-9; x += 2 * rb) add_disc(w, x, -rb, rb, BodyKind::Fixed, kBoundary);
+  for (double y = rb; y <= height; y += 2 * rb) {
+    add_disc(w, -rb, y, rb, BodyKind::Fixed, kBoundary);
+    add_disc(w, width + rb, y, rb, BodyKind::Fixed, kBoundary);
+  }
+}
+
+// The bed's pile: walls 40 mm thick, so that a tip cap (radius 20 mm) meets the 60–80 mm particles
+// at more than a point or two and R_p is not left to the chance of one contact.
+PileSpec small_pile(double D = 0.3, double t = 0.04) {
+  PileSpec s;
+  s.layout = "single";
+  s.diameter = D;
+  s.wall_thickness = t;
+  s.length = 1.2;
+  s.install_depth = 0.45;  // 1.5 D
+  s.install_speed = 1.0;
+  s.dt = kDt;
+  s.record_every = 0.015;
+  s.gap = 0.1;
+  s.joint_diameter = 0.08;
+  s.joint_thickness = 0.01;
+  return s;
+}
+
+void zero_velocities(World& w) {
+  for (std::size_t b = 0; b < w.n_bodies(); ++b)
+    if (w.bkind[b] == BodyKind::Dynamic) w.bvx[b] = w.bvy[b] = w.bw[b] = 0;
+}
+
+double kinetic(const World& w) {
+  double e = 0;
+  for (std::size_t b = 0; b < w.n_bodies(); ++b)
+    if (w.bkind[b] == BodyKind::Dynamic)
+      e += 0.5 * w.bm[b] * (w.bvx[b] * w.bvx[b] + w.bvy[b] * w.bvy[b]) + 0.5 * w.bI[b] * w.bw[b] * w.bw[b];
+  return e;
+}
+
+// Statics by kinetic damping: the contact dashpots barely touch the slow modes of a packing (their
+// damping ratio scales with the mode's frequency), so every motion is stopped at its kinetic-energy
+// peak instead. Free fall is left alone (its kinetic energy only grows).
+void settle(World& w, int chunks, int chunk = 10) {
+  double prev = 0;
+  for (int i = 0; i < chunks; ++i) {
+    advance(w, chunk);
+    const double e = kinetic(w);
+    if (e < prev) {
+      zero_velocities(w);
+      reset_ledger(w);  // the energy taken out is not a physical loss: start the books again
+      prev = 0;
+    } else {
+      prev = e;
+    }
+  }
+}
+
+// A small two-disc/disc bed in a box of fixed circles: a lattice with gaps, settled under gravity.
+// Built once (about a second) and copied by the tests that need it.
+const World& small_bed() {
+  static const World bed = [] {
+    const Threads one(1);
+    // At 5 g, as in a geotechnical centrifuge: the bed, less than 1 m deep, then has the confinement
+    // under which a pile driven at 1 m/s meets mostly static resistance (an impact at speed v on a
+    // contact costs v·sqrt(k_n m) ≈ 30 kN/m here, against tip forces that grow with g), while the
+    // force on a single contact at a 20 mm tip cap stays well inside the engine's overlap limit.
+    World w = three_materials();
+    w.params.gy = -5 * 9.81;
+    const double width = 1.6;
+    add_box(w, width, 1.5);
+    std::mt19937_64 rng(11);
+    std::uniform_real_distribution<double> ur(0.03, 0.04), ang(0, M_PI);
+    // A hexagonal lattice of spacing 0.08 (the largest diameter): nothing overlaps, little falls.
+    const double h = 0.08;
+    int n = 0;
+    for (int j = 0; j < 15; ++j)
+      for (double x = h / 2 + (j & 1) * h / 2; x < width - h / 2 + 1e-9; x += h, ++n) {
+        const double y = h / 2 + j * h * 0.8660254;
+        if (n % 3 == 0) add_clump(w, x, y, ang(rng), 0.022, 0.03);
+        else add_disc(w, x, y, ur(rng));
+      }
+    settle(w, 800);
+    zero_velocities(w);
+    reset_ledger(w);
+    return w;
+  }();
+  return bed;
+}
+
+RunResult run_quietly(World& w, const Phase& ph, StageState& st, const std::string& stage) {
+  RunOptions o;
+  o.total_steps = ph.steps;
+  o.after_step = ph.after_step;
+  o.progress = [](const RunProgress&) {};
+  return run_steps(w, o, st, make_provenance(stage));
+}
+
+// ---- geometry -----------------------------------------------------------------------------------
+
+TEST(PileLayout, ChamberFromTheBoundaryCircles) {
+  World w = three_materials();
+  add_box(w, 3.0, 2.0);
+  const Chamber c = measure_chamber(w);
+  EXPECT_EQ(c.source, "boundary circles");
+  EXPECT_NEAR(c.left, 0.0, 1e-12);
+  EXPECT_NEAR(c.right, 3.0, 1e-9);
+  EXPECT_NEAR(c.bottom, 0.0, 1e-12);
+}
+
+TEST(PileLayout, SinglePipeWallsAndIds) {
+  World w = three_materials();
+  add_box(w, 3.0, 2.0);
+  PileSpec s = small_pile();
+  PileLayout L = make_layout(s, measure_chamber(w), kPile);
+  ASSERT_EQ(L.pipes.size(), 1u);
+  EXPECT_EQ(L.pipes[0].role, PipeRole::Single);
+  EXPECT_NEAR(L.pipes[0].x, 1.5, 1e-12);
+  add_piles(w, L, 1.0);
+  const Pipe& p = L.pipes[0];
+  const int slot = w.body_slot[p.body];
+  EXPECT_EQ(w.bkind[slot], BodyKind::Kinematic);
+  EXPECT_EQ(w.bpile[slot], 0);
+  const Segment& l = w.segs[p.seg_left];
+  const Segment& r = w.segs[p.seg_right];
+  // Outer faces D apart, inner faces D − 2t apart; cap bottoms at the tip level, cap tops at the top.
+  EXPECT_NEAR((r.wax + r.half_t) - (l.wax - l.half_t), s.diameter, 1e-12);
+  EXPECT_NEAR((r.wax - r.half_t) - (l.wax + l.half_t), s.diameter - 2 * s.wall_thickness, 1e-12);
+  EXPECT_NEAR(l.wby - l.half_t, 1.0, 1e-12);
+  EXPECT_NEAR(l.way + l.half_t, 1.0 + s.length, 1e-12);
+  EXPECT_NEAR(l.half_t, 0.5 * s.wall_thickness, 0);
+  EXPECT_TRUE(l.inner_left);
+  EXPECT_FALSE(r.inner_left);
+  EXPECT_TRUE(l.tip_at_b && r.tip_at_b);
+  EXPECT_EQ(l.mat, kPile);
+  EXPECT_EQ(l.pile, 0);
+  EXPECT_DOUBLE_EQ(tip_level(w, p), 1.0);
+  // The layout survives its JSON form.
+  const PileLayout back = layout_from_json(layout_to_json(L), w, "test");
+  EXPECT_EQ(back.pipes[0].body, p.body);
+  EXPECT_EQ(back.pipes[0].seg_right, p.seg_right);
+  EXPECT_EQ(back.reported, 0u);
+}
+
+TEST(PileLayout, ThreePileRowWithJoints) {
+  World w = three_materials();
+  add_box(w, 6.0, 2.0);
+  PileSpec s = small_pile();
+  s.layout = "three";
+  s.gap = 0.12;
+  s.joint_diameter = 0.08;
+  s.joint_thickness = 0.01;
+  PileLayout L = make_layout(s, measure_chamber(w), kPile);
+  ASSERT_EQ(L.pipes.size(), 5u);
+  EXPECT_EQ(L.reported, 1u);
+  const double sp = s.diameter + s.gap;
+  const double xs[] = {3.0 - sp, 3.0, 3.0 + sp, 3.0 - sp / 2, 3.0 + sp / 2};
+  const PipeRole roles[] = {PipeRole::Left, PipeRole::Centre, PipeRole::Right, PipeRole::Joint, PipeRole::Joint};
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_NEAR(L.pipes[i].x, xs[i], 1e-12);
+    EXPECT_EQ(L.pipes[i].role, roles[i]);
+    EXPECT_EQ(L.pipes[i].pile, i);
+  }
+  add_piles(w, L, 0.8);
+  // Clear gap between the left and centre pipes' outer faces, joint centred in it.
+  const Segment& lr = w.segs[L.pipes[0].seg_right];
+  const Segment& cl = w.segs[L.pipes[1].seg_left];
+  EXPECT_NEAR((cl.wax - cl.half_t) - (lr.wax + lr.half_t), s.gap, 1e-12);
+  const Segment& jl = w.segs[L.pipes[3].seg_left];
+  const Segment& jr = w.segs[L.pipes[3].seg_right];
+  EXPECT_NEAR((jr.wax + jr.half_t) - (jl.wax - jl.half_t), s.joint_diameter, 1e-12);
+  EXPECT_NEAR(0.5 * (jl.wax + jr.wax), 0.5 * (lr.wax + cl.wax), 1e-12);
+  for (const Pipe& p : L.pipes) EXPECT_DOUBLE_EQ(tip_level(w, p), 0.8);
+}
+
+TEST(PileLayout, ALayoutThatDoesNotFitIsRefused) {
+  World w = three_materials();
+  add_box(w, 1.45, 2.0);  // a 0.3 m pile needs 0.3 + 2·2·0.3 = 1.5 m
+  PileSpec s = small_pile();
+  try {
+    make_layout(s, measure_chamber(w), kPile, "scene.json");
+    FAIL() << "a single pile 0.575 m from the sides of a 1.45 m chamber was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.file(), "scene.json");
+    EXPECT_EQ(e.field(), "pile.layout");
+    EXPECT_NE(std::string(e.what()).find("2 D = 0.6 m"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("chamber.width"), std::string::npos) << e.what();
+  }
+  World wide = three_materials();
+  add_box(wide, 1.5, 2.0);
+  EXPECT_NO_THROW(make_layout(s, measure_chamber(wide), kPile));
+  s.layout = "three";
+  EXPECT_THROW(make_layout(s, measure_chamber(wide), kPile), InputError);
+}
+
+TEST(PileLayout, AStateThatDoesNotMatchItsLayoutIsRefused) {
+  World w = three_materials();
+  add_box(w, 3.0, 2.0);
+  PileLayout L = make_layout(small_pile(), measure_chamber(w), kPile);
+  add_piles(w, L, 1.0);
+  nlohmann::json j = layout_to_json(L);
+  j["pipes"][0]["body"] = 0;  // a boundary circle, not the pipe
+  try {
+    layout_from_json(j, w, "installed.h5");
+    FAIL() << "a layout naming a fixed body as its pipe was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.file(), "installed.h5");
+    EXPECT_NE(e.field().find("pipes[0].body"), std::string::npos) << e.what();
+  }
+  nlohmann::json k = layout_to_json(L);
+  k.erase("diameter");
+  EXPECT_THROW(layout_from_json(k, w, "installed.h5"), InputError);
+}
+
+TEST(PileLayout, InstallationThatWouldReachTheBottomIsRefused) {
+  const Threads one(1);
+  World w = small_bed();
+  const Chamber ch = measure_chamber(w);
+  PileLayout L = make_layout(small_pile(), ch, kPile);
+  PileSpec s = small_pile();
+  s.install_depth = 0.9;
+  StageState st;
+  try {
+    begin_install(w, L, st, s, measure_surface(w, ch), "scene.json");
+    FAIL() << "a tip 0.9 m down a bed of about 0.8 m was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "pile.install_depth");
+  }
+  EXPECT_EQ(w.segs.size(), 0u);  // refused before anything was added
+}
+
+// ---- roles and measurement ----------------------------------------------------------------------
+
+struct OnePipe {
+  World w;
+  PileLayout L;
+  double xl = 0, xr = 0;  // wall centre lines
+  double tip = 1.0;
+};
+
+OnePipe one_pipe(World w) {
+  OnePipe o{std::move(w), {}, 0, 0, 1.0};
+  add_box(o.w, 3.0, 2.5);
+  o.L = make_layout(small_pile(0.4, 0.02), measure_chamber(o.w), kPile);
+  add_piles(o.w, o.L, o.tip);
+  o.xl = o.L.pipes[0].x - 0.19;
+  o.xr = o.L.pipes[0].x + 0.19;
+  return o;
+}
+
+TEST(PileMeasure, RolesOfTipCapAndFaces) {
+  OnePipe o = one_pipe(three_materials());
+  World& w = o.w;
+  const double r = 0.03, ov = 1e-4;
+  const int tip = add_disc(w, o.xl, o.tip - r + ov, r);                    // under the left tip cap
+  const int inner = add_disc(w, o.xl + 0.01 + r - ov, o.tip + 0.3, r);     // on the left inner face
+  const int low = add_disc(w, o.xr + 0.01 + r - ov, o.tip + 0.2, r);       // right outer face, 0.2 m above the tip
+  const int high = add_disc(w, o.xr + 0.01 + r - ov, o.tip + 0.9, r);      // right outer face, 0.9 m above (> D)
+  // Moving up along the outer face: the wall's friction pushes the discs down, the discs the wall up.
+  w.bvy[w.body_slot[low]] = 0.05;
+  w.bvy[w.body_slot[high]] = 0.05;
+  prepare(w);
+  int seen = 0;
+  for (std::size_t k = w.n_cc; k < w.n_cc + w.n_cs; ++k) {
+    const ContactGeometry g = contact_geometry(w, k);
+    if (!g.touching) continue;
+    const int body = static_cast<int>(body_id_of_element(w, w.contacts[k].a));
+    const WallRole want = body == tip ? WallRole::Tip : body == inner ? WallRole::InnerFace : WallRole::OuterFace;
+    EXPECT_EQ(g.role, want) << "body " << body;
+    ++seen;
+  }
+  EXPECT_EQ(seen, 4);
+  const PileForces f = measure(w, o.L, 0);
+  // At rest the tip contact is the bare spring k_n δ, straight up on the wall.
+  EXPECT_NEAR(f.r_p, kKn * ov, 1e-6 * kKn * ov);
+  EXPECT_DOUBLE_EQ(f.r_p_left, f.r_p);
+  EXPECT_EQ(f.r_p_inside, 0.0);  // the disc under the cap is below the tip level, not inside
+  EXPECT_EQ(f.r_p_right, 0.0);
+  EXPECT_NEAR(f.r_fi, 0.0, 1e-9);
+  EXPECT_GT(f.r_fe, 0.0);
+  EXPECT_GT(f.r_fo, f.r_fe);
+  EXPECT_NEAR(f.r_fo, 2 * f.r_fe, 1e-9 * f.r_fe);  // the two sliding contacts carry the same μ k_n δ
+  // The disc on the inner face is soil inside the pipe above the tip.
+  EXPECT_EQ(f.n_inside, 1);
+  EXPECT_DOUBLE_EQ(f.w, w.bm[w.body_slot[inner]] * 9.81);
+  EXPECT_DOUBLE_EQ(f.r_t, (f.r_p + f.r_s) + f.r_fe);
+  EXPECT_DOUBLE_EQ(f.total, ((f.r_p + f.r_fi) + f.r_fo) + f.r_plug);
+}
+
+TEST(PileMeasure, DiscPressedOnATipCapCarriesItsWeight) {
+  const Threads one(1);
+  // Gravity reversed: the disc "rests" on the tip cap from below, the one place a tip can carry a
+  // free body. Centred under the wall the contact normal is vertical and stays so.
+  World w0 = three_materials();
+  w0.params.gy = +9.81;
+  OnePipe o = one_pipe(std::move(w0));
+  const double r = 0.03;
+  const int d = add_disc(o.w, o.xl, o.tip - r - 1e-4, r);
+  advance(o.w, 4000);
+  const double m = o.w.bm[o.w.body_slot[d]];
+  const PileForces f = measure(o.w, o.L, 0);
+  EXPECT_NEAR(f.r_p, m * 9.81, 1e-9 * m * 9.81);
+  EXPECT_EQ(f.r_fi, 0.0);
+  EXPECT_EQ(f.r_fo, 0.0);
+}
+
+// A zig-zag column of discs (diameter 0.2 in a 0.36 m wide pipe) on a fixed support disc below the
+// tip level: every disc leans on a wall and on the disc below.
+struct Column {
+  OnePipe o;
+  std::vector<int> discs;
+  double weight = 0;
+};
+
+Column zigzag(double mu) {
+  Column c{one_pipe(three_materials(mu, mu, 3.9e4, 1.9e4)), {}, 0};
+  World& w = c.o.w;
+  const double xc = c.o.L.pipes[0].x;
+  // Placed touching (10 µm gaps): centres 0.2 apart, 0.16 across, so 0.12 up; the first 0.08 across
+  // from the support, so sqrt(0.04 - 0.0064) up from it.
+  const double y0 = c.o.tip - 0.12 + std::sqrt(0.04 - 0.0064) + 1e-5;
+  add_disc(w, xc, c.o.tip - 0.12, 0.1, BodyKind::Fixed, kBoundary);
+  for (int j = 0; j < 6; ++j) {
+    c.discs.push_back(add_disc(w, xc + (j % 2 ? 0.08 : -0.08), y0 + (0.12 + 1e-5) * j, 0.1));
+    c.weight += w.bm[w.body_slot[c.discs.back()]] * 9.81;
+  }
+  settle(w, 1000);
+  advance(w, 10);
+  return c;
+}
+
+TEST(PileMeasure, FrictionlessColumnIsCarriedAcrossTheTipPlane) {
+  const Threads one(1);
+  Column c = zigzag(0.0);
+  EXPECT_LT(kinetic(c.o.w), 1e-9);
+  const PileForces f = measure(c.o.w, c.o.L, 0);
+  EXPECT_EQ(f.n_inside, 6);
+  EXPECT_NEAR(f.w, c.weight, 1e-12 * c.weight);
+  // Frictionless walls push horizontally: nothing vertical on the inner faces, the whole weight
+  // crosses the tip plane into the support.
+  EXPECT_NEAR(f.r_fi, 0.0, 1e-9 * c.weight);
+  EXPECT_NEAR(f.r_s_direct, c.weight, 1e-6 * c.weight);
+  EXPECT_NEAR(f.r_s, f.r_s_direct, 1e-6 * c.weight);
+  EXPECT_EQ(f.r_p, 0.0);
+}
+
+TEST(PileMeasure, WithWallFrictionTheBalanceHoldsOnceStatic) {
+  const Threads one(1);
+  Column c = zigzag(std::tan(23 * M_PI / 180));
+  EXPECT_LT(kinetic(c.o.w), 1e-9);
+  const PileForces f = measure(c.o.w, c.o.L, 0);
+  EXPECT_EQ(f.n_inside, 6);
+  // The discs settled down along the walls, so the walls hold them up: the soil pulls the inner faces
+  // down (R_fi < 0) and less than the weight crosses the tip plane (Janssen).
+  EXPECT_LT(f.r_fi, -1e-3 * c.weight);
+  EXPECT_LT(f.r_s_direct, c.weight);
+  EXPECT_NEAR(f.r_s_direct, f.r_fi + f.w, 1e-6 * c.weight);
+}
+
+// ---- frozen plug --------------------------------------------------------------------------------
+
+TEST(FrozenPlug, FreezesExactlyTheSoilInsideAndDropsPilePlugContacts) {
+  OnePipe o = one_pipe(three_materials());
+  World& w = o.w;
+  const double xc = o.L.pipes[0].x, r = 0.04;
+  const std::vector<int> inside = {add_disc(w, xc - 0.1, o.tip + 0.06, r), add_disc(w, xc, o.tip + 0.06, r),
+                                   add_disc(w, xc + 0.1, o.tip + 0.06, r),
+                                   add_disc(w, xc - 0.18 + r - 1e-4, o.tip + 0.3, r)};  // on the inner face
+  const int high = add_disc(w, xc + 0.05, o.tip + 0.6, r);                // inside, above a 0.5 m plug
+  const int below = add_disc(w, xc, o.tip + 0.06 - 2 * r + 2e-4, r);      // under the plug, below the tip
+  const int outside = add_disc(w, xc + 0.3, o.tip + 0.2, r);
+  set_pile_velocity(w, o.L, 0.0, -0.3);
+  prepare(w);
+  auto touches_wall = [&](int body) {
+    for (std::size_t k = w.n_cc; k < w.n_cc + w.n_cs; ++k)
+      if (body_id_of_element(w, w.contacts[k].a) == body && contact_geometry(w, k).touching) return true;
+    return false;
+  };
+  ASSERT_TRUE(touches_wall(inside[3]));
+
+  // A 0.5 m plug: the high disc stays free.
+  const FreezeResult fr = freeze_plug(w, o.L, 0.5);
+  ASSERT_EQ(fr.bodies.size(), 1u);
+  EXPECT_EQ(fr.bodies[0], inside);
+  EXPECT_EQ(fr.total, 4);
+  EXPECT_FALSE(w.list_valid);
+  for (int id : inside) {
+    const int b = w.body_slot[id];
+    EXPECT_EQ(w.bkind[b], BodyKind::Kinematic);
+    EXPECT_EQ(w.bpile[b], 0);
+    EXPECT_EQ(w.bvy[b], -0.3);
+    EXPECT_EQ(w.bw[b], 0.0);
+    EXPECT_EQ(w.binvm[b], 0.0);
+    for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) EXPECT_EQ(w.el[k].driven, 1);
+  }
+  for (int id : {high, below, outside}) EXPECT_EQ(w.bkind[w.body_slot[id]], BodyKind::Dynamic);
+  prepare(w);
+  for (int id : inside) EXPECT_FALSE(touches_wall(id)) << "body " << id;
+  // The plug still meets the free soil: the disc below pushes it up, and that is pile resistance,
+  // booked to R_s through R_plug, and it is what crosses the tip plane.
+  bool plug_soil = false;
+  for (std::size_t k = 0; k < w.n_cc; ++k) {
+    const auto a = body_id_of_element(w, w.contacts[k].a), b = body_id_of_element(w, w.contacts[k].b);
+    if ((a == inside[1] && b == below) || (a == below && b == inside[1]))
+      plug_soil = plug_soil || contact_geometry(w, k).touching;
+  }
+  EXPECT_TRUE(plug_soil);
+  const PileForces f = measure(w, o.L, 0);
+  EXPECT_GT(f.r_plug, 0.0);
+  EXPECT_DOUBLE_EQ(f.r_s_direct, f.r_plug);
+  EXPECT_EQ(f.r_fi, 0.0);  // only the plug touched the inner face
+  EXPECT_EQ(f.n_inside, 1);  // the high disc: free soil inside, above the plug
+  EXPECT_DOUBLE_EQ(f.r_s, (f.r_fi + f.r_plug) + f.w);
+
+  // Height 0: the whole trapped plug.
+  const FreezeResult all = freeze_plug(w, o.L, 0.0);
+  EXPECT_EQ(all.bodies[0], std::vector<int>{high});
+}
+
+// ---- install → cure → load ------------------------------------------------------------------------
+
+struct Pipeline {
+  StageState install, cure, load;
+  std::vector<PileForces> installed;
+  CureSummary cured;
+  LoadSummary loaded;
+  Ledger l_install, l_cure, l_load;
+  std::vector<double> final_x;
+  PileLayout layout;
+  double wall_install = 0, wall_cure = 0, wall_load = 0;
+};
+
+std::filesystem::path temp_dir() {
+  std::string tmpl = ::testing::TempDir() + "pilebed_piles_XXXXXX";
+  if (!::mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp failed");
+  return tmpl;
+}
+
+// The full run: 1.5 D of installation, a 0.3 s hold, 0.1 D of loading (about 24 000 steps). The short
+// one (0.05 m into the bed at 2.5 m/s, 0.002 s, 0.002 m at 0.5 m/s: some 800 steps) is for the thread
+// comparison: a second thread on shared cores waits at a barrier per phase per step, so the
+// comparison runs every phase with soil on the pile and no more.
+Pipeline run_pipeline(int threads, const std::string& plug = "open", bool short_run = false) {
+  const Threads use(threads);
+  Pipeline out;
+  World w = small_bed();
+  const Chamber ch = measure_chamber(w);
+  PileLayout L = make_layout(small_pile(), ch, kPile);
+  const double surface = measure_surface(w, ch);
+
+  PileSpec ps = small_pile();
+  if (short_run) {
+    ps.install_depth = 0.05;
+    ps.install_speed = 2.5;
+  }
+  Phase ph = begin_install(w, L, out.install, ps, surface);
+  out.wall_install = run_quietly(w, ph, out.install, "install").wall_s;
+  out.installed = end_install(w, L, out.install);
+  out.l_install = evaluate_ledger(w);
+
+  // Through a checkpoint, as the stages hand over: the layout comes back from the stage state.
+  const std::filesystem::path dir = temp_dir();
+  const std::string path = (dir / "installed.h5").string();
+  write_checkpoint(path, w, make_provenance("install"), out.install);
+  Checkpoint ck = read_checkpoint(path, "install");
+  std::filesystem::remove_all(dir);
+  w = std::move(ck.world);
+  out.cure.meta = ck.state.meta;
+  const PileLayout L2 = layout_from_json(ck.state.meta["piles"], w, path);
+
+  CureSpec cs;
+  cs.time = short_run ? 0.002 : 0.3;
+  cs.dt = kDt;
+  cs.record_every = short_run ? 4e-4 : 2e-3;
+  cs.plug = plug;
+  ph = begin_cure(w, L2, out.cure, cs);
+  out.wall_cure = run_quietly(w, ph, out.cure, "cure").wall_s;
+  out.cured = end_cure(w, L2, out.cure);
+  out.l_cure = evaluate_ledger(w);
+
+  LoadSpec ls;
+  ls.settlement = short_run ? 0.002 : 0.03;  // 0.1 D
+  ls.rate = short_run ? 0.5 : 0.2;
+  ls.dt = kDt;
+  ls.record_every = short_run ? 2e-4 : 2e-3;
+  out.load.meta = out.cure.meta;
+  ph = begin_load(w, L2, out.load, ls);
+  out.wall_load = run_quietly(w, ph, out.load, "load").wall_s;
+  out.loaded = end_load(w, L2, out.load);
+  out.l_load = evaluate_ledger(w);
+  for (std::size_t id = 0; id < w.n_bodies(); ++id) out.final_x.push_back(w.bx[w.body_slot[id]]);
+  out.layout = L2;
+  return out;
+}
+
+// Each variant runs once per test binary; the tests below read the same runs.
+const Pipeline& pipeline(int threads, const std::string& plug = "open", bool short_run = false) {
+  static std::map<std::tuple<int, std::string, bool>, Pipeline> done;
+  const auto key = std::tuple{threads, plug, short_run};
+  auto it = done.find(key);
+  if (it == done.end()) it = done.emplace(key, run_pipeline(threads, plug, short_run)).first;
+  return it->second;
+}
+
+void print(const Pipeline& p, const char* label) {
+  const PileForces& c = p.loaded.at_0_1D[0].f;
+  std::printf("[%s] at 0.1D: R_p %.1f R_fi %.1f W %.1f R_plug %.1f R_s %.1f R_s_direct %.1f R_fe %.1f R_t %.1f "
+              "R_p/R_t %.3f (N/m)\n", label, c.r_p, c.r_fi, c.w, c.r_plug, c.r_s, c.r_s_direct, c.r_fe, c.r_t,
+              c.r_p / c.r_t);
+  std::printf("[%s] cure: tip change %.3g range %.3g quasi-static %.3g (mean %.3g) frozen %d; ledger err install %.3g "
+              "cure %.3g load %.3g; wall %.2f/%.2f/%.2f s\n", label, p.cured.tip_rel_change, p.cured.tip_rel_range,
+              p.cured.quasi_static, p.cured.quasi_static_mean, p.cured.frozen, p.l_install.err_rel, p.l_cure.err_rel, p.l_load.err_rel,
+              p.wall_install, p.wall_cure, p.wall_load);
+}
+
+TEST(PilePipeline, InstallCureLoadOnASmallBed) {
+  const Threads one(1);
+  const World& bed = small_bed();
+  EXPECT_LT(kinetic(bed), 1.0);
+  const Pipeline& a = pipeline(1);
+  print(a, "open, 1 thread");
+
+  // Installation reached the depth and the pile met resistance on the way.
+  const std::vector<double>& depth = a.install.series.at("depth");
+  EXPECT_NEAR(depth.back(), 0.45, 1e-9);
+  EXPECT_LT(depth.front(), 0.0);  // placed above the surface
+  double peak = 0;
+  for (double v : a.install.series.at("p0_total")) peak = std::max(peak, v);
+  EXPECT_GT(peak, 0.0);
+  EXPECT_GT(a.install.series.at("p0_R_p").size(), 20u);
+
+  // Curing: the piles held still, the plug at rest on the soil below.
+  const PileForces& cf = a.cured.final[0];
+  EXPECT_GT(cf.n_inside, 5);
+  EXPECT_GT(cf.w, 0.0);
+  // The quasi-static check, R_s_direct against R_fi + W (+ what the soil inside puts on the tip caps), on
+  // the mean of the last 10% of the hold: the plug of so small a bed still rocks on the soil below, and
+  // its inertia averages out.
+  EXPECT_LT(std::fabs(a.cured.quasi_static_mean), 0.1);
+  EXPECT_LT(std::fabs(a.cured.quasi_static), 0.5);
+
+  // Loading: a positive capacity carried mostly, not only, by the tip.
+  const PileForces& f = a.loaded.at_0_1D[0].f;
+  EXPECT_TRUE(a.loaded.reached_0_1D);
+  EXPECT_NEAR(a.loaded.at_0_1D[0].settlement, 0.03, 1e-9);
+  EXPECT_GT(f.r_t, 0.0);
+  EXPECT_GT(f.r_p / f.r_t, 0.0);
+  EXPECT_LE(f.r_p / f.r_t, 1.0);
+  EXPECT_GE(a.loaded.at_max[0].f.r_t, f.r_t);
+  EXPECT_GT(a.load.series.at("snap_f").size(), 10u);
+  EXPECT_EQ(a.load.series.at("disp_dx").size(), a.final_x.size());
+
+  // The ledger closes in every stage.
+  EXPECT_LT(a.l_install.err_rel, 0.05);
+  EXPECT_LT(a.l_cure.err_rel, 0.05);
+  EXPECT_LT(a.l_load.err_rel, 0.05);
+
+  // Capacities for the index: R_s generated there as R_fi + W must equal ours bit for bit.
+  const std::vector<Capacity> caps = capacities(a.loaded, a.layout);
+  ASSERT_EQ(caps.size(), 2u);
+  EXPECT_EQ(caps[0].role, PileRole::single);
+  EXPECT_EQ(caps[0].kind, CapacityKind::at_0_1D);
+  EXPECT_EQ(caps[1].kind, CapacityKind::max);
+  EXPECT_EQ(caps[0].r_fi + caps[0].w, f.r_s);
+  EXPECT_EQ((caps[0].r_p + (caps[0].r_fi + caps[0].w)) + caps[0].r_fe, f.r_t);
+}
+
+TEST(PilePipeline, SameNumbersOnOneAndTwoThreads) {
+  const Threads one(1);
+  const Pipeline& a = pipeline(1, "open", true);
+  const Pipeline& b = pipeline(2, "open", true);
+  print(a, "open, short, 1 thread");
+  print(b, "open, short, 2 threads");
+  EXPECT_GT(a.load.series.at("p0_R_t").back(), 0.0);
+  EXPECT_EQ(a.install.series, b.install.series);
+  EXPECT_EQ(a.cure.series, b.cure.series);
+  EXPECT_EQ(a.load.series, b.load.series);
+  EXPECT_EQ(a.final_x, b.final_x);
+  EXPECT_EQ(a.l_load.err_abs, b.l_load.err_abs);
+}
+
+TEST(PilePipeline, FrozenPlugIsPartOfThePile) {
+  const Threads one(1);
+  const Pipeline& c = pipeline(1, "frozen");
+  print(c, "frozen, 1 thread");
+  EXPECT_GT(c.cured.frozen, 5);
+  const PileForces& f = c.loaded.at_0_1D[0].f;
+  // The whole trapped plug is frozen: nothing on the inner faces but what squeezes past the plug during
+  // loading; the plug's base carries the soil resistance and is what crosses the tip plane.
+  EXPECT_LE(f.n_inside, 2);
+  EXPECT_LT(f.w + std::fabs(f.r_fi), 0.01 * f.r_plug);
+  EXPECT_GT(f.r_plug, 0.0);
+  EXPECT_DOUBLE_EQ(f.r_s, (f.r_fi + f.r_plug) + f.w);
+  EXPECT_LT(std::fabs(quasi_static(f)), 0.02);
+  EXPECT_GT(f.r_t, 0.0);
+  EXPECT_LE(f.r_p / f.r_t, 1.0);
+  EXPECT_LT(c.l_cure.err_rel, 0.05);
+  EXPECT_LT(c.l_load.err_rel, 0.05);
+  const std::vector<Capacity> caps = capacities(c.loaded, c.layout);
+  EXPECT_EQ(caps[0].r_fi + caps[0].w, f.r_s);  // R_plug booked in the R_fi column
+}
+
+}  // namespace
+}  // namespace pilebed
