@@ -34,15 +34,17 @@ $(BUILD)/CMakeCache.txt:
 build: deps $(BUILD)/CMakeCache.txt
 	cmake --build $(BUILD) -j $(JOBS)
 
+# Passive OpenMP waiting: on a shared 2-core machine, spinning threads of one
+# test starve the others (results do not depend on it; speed does).
 test: build
-	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
+	cd $(BUILD) && OMP_WAIT_POLICY=passive ctest --output-on-failure -j $(JOBS)
 
 bench: build
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --compare-lammps
 
 # The demo pipeline: one bed, three cases, report and figures under runs/demo/.
 run: build
-	$(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD)
+	OMP_WAIT_POLICY=passive $(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD)
 	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
 
 # The study scale (≈23,500 clumps): hours on 2 cores; resumable, branches in parallel with -j2.

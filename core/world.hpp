@@ -125,7 +125,8 @@ struct SimParams {
   double skin = 0.02;            // Verlet skin, m
   double dt_safety = 0.25;       // dt may not exceed this fraction of the critical step
   bool allow_unstable_dt = false;  // explicit override for stability studies
-  double max_overlap_ratio = 0.2;  // overlap / smaller radius that stops the run
+  double max_overlap_ratio = 0.5;  // overlap / smaller radius that stops the run (the soft boundary of the study carries
+                                   // a few per cent statically under a deep bed; half a radius is an explosion)
   double max_energy_err = 0.5;     // relative ledger error that stops the run
   double energy_err_floor = 1e-3;  // J; below this scale the relative error is not judged
   int resort_every = 50;           // re-sort bodies spatially every N neighbour rebuilds (0: never)

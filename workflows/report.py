@@ -105,7 +105,7 @@ def main():
     w("| run | case | stage | steps | wall time (s) | W_boundary (J) | D_visc (J) | D_fric (J) | err (J) | err / turnover |")
     w("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows(db, """SELECT r.run_id, COALESCE(c.name, '(shared)') AS case_name, r.stage, r.steps, r.wall_time_s,
-                                l.w_boundary, l.d_visc, l.d_fric, l.err_abs, l.err_rel
+                                l.W_boundary AS w_boundary, l.D_visc AS d_visc, l.D_fric AS d_fric, l.err_abs, l.err_rel
                          FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id
                          LEFT JOIN ledger l ON l.run_id = r.run_id
                          WHERE r.status = 'ok' ORDER BY r.run_id"""):
