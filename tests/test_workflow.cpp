@@ -163,19 +163,18 @@ void killed_and_remade() {
     ::execl("/bin/sh", "sh", "-c", make_cmd(runs).c_str(), static_cast<char*>(nullptr));
     ::_exit(127);
   }
-  // Wait for installation to begin, let it write a rolling checkpoint, then kill the stage.
-  const fs::path inst = runs / "tiny" / "single_open" / "installed.partial.h5";
+  // Wait for deposition to write its first rolling checkpoint (after a lift), then kill the stage:
+  // re-made, it must resume from that checkpoint and end in the same bed.
+  const fs::path partial = runs / "tiny" / "bed.partial.h5";
   bool killed = false;
-  for (int i = 0; i < 1200 && !killed; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    if (fs::exists(inst)) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(300));
-      killed = std::system(("pkill -KILL -f 'pilebed-install.*" + runs.string() + "'").c_str()) == 0;
-    }
+  for (int i = 0; i < 6000 && !killed; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (fs::exists(partial)) killed = std::system(("pkill -KILL -f '[p]ilebed-deposit.*" + runs.string() + "'").c_str()) == 0;  // [p]: not the shell running pkill
   }
   int status = 0;
   ::waitpid(pid, &status, 0);
-  EXPECT_TRUE(killed) << "the installation stage was not caught running";
+  EXPECT_TRUE(killed) << "the deposition stage was not caught running";
+  EXPECT_FALSE(fs::exists(runs / "tiny" / "bed.h5")) << "killed, yet a final bed exists";
   ASSERT_EQ(std::system(make_cmd(runs).c_str()), 0) << "re-make failed; see " << runs << ".log";
   EXPECT_EQ(query(runs / "tiny" / "index.sqlite", kCapacities), ref.capacities);
 }
