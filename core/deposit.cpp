@@ -122,7 +122,7 @@ struct Setup {
   const Scene* scene = nullptr;
   std::string file;  // for messages
   MaterialTable table;
-  int m_bearing = -1, m_surface = -1, m_boundary = -1, m_pile = -1;
+  int m_bearing = -1, m_surface = -1, m_boundary = -1;
   double W = 0, rb = 0, base = 0, wall_top = 0;
   double y_interface = 0, y_surface = 0, overfill = 0;
   double smin = 0, smax = 0, mean_area = 0, gap = 0;
@@ -195,8 +195,6 @@ Setup make_setup(const Scene& scene, const std::vector<TwoDiscTemplate>& templat
   } catch (const InputError& e) {
     throw InputError(f, "materials", "the materials bearing_layer, surface_layer and boundary", e.what());
   }
-  for (int m = 0; m < s.table.size(); ++m)
-    if (s.table.material(m).name == "pile") s.m_pile = m;
   for (int m : {s.m_bearing, s.m_surface})
     if (s.table.material(m).role != MaterialRole::Soil)
       throw InputError(f, "materials", "material " + s.table.material(m).name + " with role soil",
@@ -280,8 +278,9 @@ Setup make_setup(const Scene& scene, const std::vector<TwoDiscTemplate>& templat
                          fmt(sp.dt_safety) + ", damped-contact bound " + fmt(damped) + " at damping ratio " + fmt(zeta) +
                          ")",
                      fmt(dp.dt) + " s");
-  // Check the criterion every ~2 ms of simulated time, and at least every 100 steps' worth: often enough
-  // to stop within a few ms of settling, rarely enough that measuring (one pass over bodies and
+  // Check the criterion every ~2 ms of simulated time, but no more often than every 100 steps: often
+  // enough to stop within a few ms of settling and to catch each kinetic-energy maximum of the bed's
+  // vibration (periods of 0.1 s and more), rarely enough that measuring (one pass over bodies and
   // contacts) costs about 1% of stepping.
   s.chunk = std::max<std::int64_t>(100, std::llround(2e-3 / dp.dt));
 

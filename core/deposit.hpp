@@ -23,6 +23,13 @@
 // particles whose centroid lies above the nominal surface are removed and the
 // bed is settled once more for at least deposit.final_settle_time.
 //
+// Settling: contact dashpots at damping ratio deposit.settle_damping_ratio
+// (a temporary pair table; the scene's table is back in place when the bed is
+// returned), plus kinetic damping once a lift has landed (all dynamic bodies
+// stopped whenever the bed's kinetic energy has passed a maximum; deposit.cpp,
+// settle(), says why dashpots alone leave the whole-bed vibration ringing for
+// tens of seconds). Settled means SettleMeasure below the scene's limits.
+//
 // Determinism: every draw is a function of (seed, particle index, stream)
 // (keyed, no generator state), every sum over bodies runs in stable-id order
 // and every sum over contacts in key order, and the engine gives the same

@@ -299,6 +299,29 @@ TEST(DepositTiny, ADifferentSeedGivesADifferentBed) {
   EXPECT_FALSE(a.n_bodies() == b.n_bodies() && same_bits(a.bx.back(), b.bx.back()));
 }
 
+TEST(DepositTiny, ElementSumMassConvention) {
+  const TinyBed& t = tiny_bed();
+  const Scene s = scene_from_json(t.scene.canonical, "tiny", {"chamber.width=3.0", "chamber.bearing_thickness=0.75",
+                                                              "chamber.surface_thickness=0", "deposit.lift_thickness=0.75",
+                                                              "particles.mass_convention=element_sum"});
+  BedReport r;
+  const World w = deposit_bed(s, t.templates, s.seed, &r);
+  EXPECT_EQ(r.mass_convention, "element_sum");
+  int n = 0;
+  for (std::size_t b = 0; b < w.n_bodies(); ++b) {
+    if (w.bkind[b] != BodyKind::Dynamic) continue;
+    const int k0 = w.belem0[b];
+    const double a = M_PI * (w.el[k0].r * w.el[k0].r + w.el[k0 + 1].r * w.el[k0 + 1].r);
+    EXPECT_NEAR(w.bm[b], 2640 * a, 1e-9 * w.bm[b]);
+    // The body's centroid is the element-sum centroid: the area-weighted mean of the element centres.
+    const double gx = (w.el[k0].r * w.el[k0].r * w.el[k0].x + w.el[k0 + 1].r * w.el[k0 + 1].r * w.el[k0 + 1].x) /
+                      (w.el[k0].r * w.el[k0].r + w.el[k0 + 1].r * w.el[k0 + 1].r);
+    EXPECT_NEAR(w.bx[b], gx, 1e-9);
+    ++n;
+  }
+  EXPECT_GT(n, 10);
+}
+
 // ---- bad input ------------------------------------------------------------------------------------------
 
 std::string write_file(const std::string& name, const std::string& text) {
