@@ -129,6 +129,19 @@ void end_to_end() {
   EXPECT_EQ(ref.capacities.size() >= 6, true);
   // Every stage of every branch is in the index and succeeded.
   EXPECT_EQ(query(db, "SELECT COUNT(*) FROM runs WHERE status = 'ok'").at(0), "10|");  // fit, deposit, 2 installs, 3 cures, 3 loads
+  // Physics the chain must show even at this scale: every stage's energy ledger closes within the
+  // quasi-static yardstick (5%); the single open pile carries most of R_t on its tip; the frozen
+  // plug carries more than the open plug.
+  for (const std::string& row : query(db, "SELECT r.stage || ':' || r.run_id, l.err_rel FROM ledger l JOIN runs r ON r.run_id = l.run_id")) {
+    const double err = std::stod(row.substr(row.find('|') + 1));
+    EXPECT_LT(err, 0.05) << row;
+  }
+  const double rp_rt = std::stod(query(db, "SELECT R_p / R_t FROM case_capacities WHERE case_name = 'single_open'").at(0));
+  EXPECT_GT(rp_rt, 0.5);
+  EXPECT_LT(rp_rt, 1.0);
+  const double rs_open = std::stod(query(db, "SELECT R_s FROM case_capacities WHERE case_name = 'three_open'").at(0));
+  const double rs_closed = std::stod(query(db, "SELECT R_s FROM case_capacities WHERE case_name = 'three_closed'").at(0));
+  EXPECT_GT(rs_closed, rs_open);
   // The report's Table 2 numbers are the index's (formatted as the report formats them).
   std::ifstream rep(r / "report.md");
   ASSERT_TRUE(rep.good());
