@@ -11,6 +11,7 @@
 // Everything that can be refused as input (scene, shapes, time step) is checked before the run log and
 // the index row are opened, so bad input leaves no partial output and an untouched index (SPEC §7).
 #include <CLI/CLI.hpp>
+#include <cmath>
 #include <filesystem>
 #include <sstream>
 

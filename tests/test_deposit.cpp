@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <numbers>
 
 #include "core/checkpoint.hpp"
 #include "core/deposit.hpp"
@@ -35,6 +36,16 @@ std::filesystem::path scratch_dir() {
   }();
   return d;
 }
+
+// Removes the scratch folder when the test program ends.
+class ScratchCleanup : public ::testing::Environment {
+ public:
+  void TearDown() override {
+    std::error_code ec;
+    std::filesystem::remove_all(scratch_dir(), ec);
+  }
+};
+[[maybe_unused]] ::testing::Environment* const kScratchCleanup = ::testing::AddGlobalTestEnvironment(new ScratchCleanup);
 
 template <class T>
 bool same_bits(const T& a, const T& b) {
@@ -311,7 +322,7 @@ TEST(DepositTiny, ElementSumMassConvention) {
   for (std::size_t b = 0; b < w.n_bodies(); ++b) {
     if (w.bkind[b] != BodyKind::Dynamic) continue;
     const int k0 = w.belem0[b];
-    const double a = M_PI * (w.el[k0].r * w.el[k0].r + w.el[k0 + 1].r * w.el[k0 + 1].r);
+    const double a = std::numbers::pi * (w.el[k0].r * w.el[k0].r + w.el[k0 + 1].r * w.el[k0 + 1].r);
     EXPECT_NEAR(w.bm[b], 2640 * a, 1e-9 * w.bm[b]);
     // The body's centroid is the element-sum centroid: the area-weighted mean of the element centres.
     const double gx = (w.el[k0].r * w.el[k0].r * w.el[k0].x + w.el[k0 + 1].r * w.el[k0 + 1].r * w.el[k0 + 1].x) /
