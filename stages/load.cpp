@@ -35,19 +35,12 @@ int main(int argc, char** argv) {
                  "pilebed-load"};
     StageOptions opt;
     add_stage_options(app, opt, true);
-    try {
-      app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-      return app.exit(e) == 0 ? kExitOk : kExitInput;
-    }
+    if (const int rc = parse_stage_cli(app, argc, argv); rc >= 0) return rc;
     // The input is checked before the log and the index row are opened: bad input leaves no trace.
-    Checkpoint in = read_checkpoint(opt.in, "cure");
-    World w = std::move(in.world);
-    StageState st;
-    st.meta = in.state.meta.is_object() ? in.state.meta : nlohmann::json::object();
-    if (!st.meta.contains("piles"))
-      throw InputError(opt.in, "/pilebed/stage/meta", "the pile layout (key \"piles\") that pilebed-install writes");
-    const PileLayout L = layout_from_json(st.meta["piles"], w, opt.in);
+    PileInput in = read_pile_input(opt.in, "cure");
+    World& w = in.world;
+    StageState& st = in.state;
+    const PileLayout& L = in.layout;
     StageRun run("load", opt);
     const Scene& sc = run.scene();
 

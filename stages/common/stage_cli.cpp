@@ -61,6 +61,25 @@ int run_stage_main(const std::string& stage, const std::function<int()>& body) {
   }
 }
 
+int parse_stage_cli(CLI::App& app, int argc, char** argv) {
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kExitOk : kExitInput;
+  }
+  return -1;
+}
+
+PileInput read_pile_input(const std::string& path, const std::string& expected_stage) {
+  Checkpoint in = read_checkpoint(path, expected_stage);
+  PileInput out{std::move(in.world), StageState{}, PileLayout{}};
+  out.state.meta = in.state.meta.is_object() ? in.state.meta : nlohmann::json::object();
+  if (!out.state.meta.contains("piles"))
+    throw InputError(path, "/pilebed/stage/meta", "the pile layout (key \"piles\") that pilebed-install writes");
+  out.layout = layout_from_json(out.state.meta["piles"], out.world, path);
+  return out;
+}
+
 StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::move(stage)), opt_(opt) {
   t0_ = now_s();
   scene_ = opt_.scene_path.empty() ? default_scene(opt_.overrides) : load_scene(opt_.scene_path, opt_.overrides);

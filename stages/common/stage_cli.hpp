@@ -13,6 +13,7 @@
 
 #include "core/checkpoint.hpp"
 #include "core/index.hpp"
+#include "core/piles.hpp"
 #include "core/run_loop.hpp"
 #include "core/scene.hpp"
 
@@ -41,6 +42,20 @@ void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input);
 // SimulationError → 3, other pilebed::Error → 4, anything else → 70, printing
 // "pilebed-<stage>: <message>" once.
 int run_stage_main(const std::string& stage, const std::function<int()>& body);
+
+// Parses the command line: an exit code to return at once (help, version, a
+// bad option), or -1 to go on.
+int parse_stage_cli(CLI::App& app, int argc, char** argv);
+
+// The input of a stage that works on installed piles: the checkpoint of
+// `expected_stage` with the pile layout pilebed-install recorded in its meta.
+// Read before the log and the index row open, so bad input leaves no trace.
+struct PileInput {
+  World world;
+  StageState state;
+  PileLayout layout;
+};
+PileInput read_pile_input(const std::string& path, const std::string& expected_stage);
 
 // One run of a stage: scene, threads, log, provenance and the index row.
 class StageRun {
