@@ -19,6 +19,7 @@
 #include "core/checkpoint.hpp"
 #include "core/error.hpp"
 #include "core/materials.hpp"
+#include "core/deposit.hpp"
 #include "core/piles.hpp"
 #include "stages/common/stage_cli.hpp"
 
@@ -56,19 +57,13 @@ std::optional<int> meta_pile_material(const json& bed) {
   return std::nullopt;
 }
 
-MaterialTable scene_table(const Scene& sc) {
-  if (sc.materials.is_object() && !sc.materials.empty())
-    return material_table_from_json(sc.materials, sc.source, "materials");
-  return make_table1(MaterialSource::AsPublished);
-}
-
 // The pile material, and the scene's dashpots back in place: deposition may settle the bed with extra
 // damping (deposit.settle_damping_ratio); the pile tests run with the scene's own values. Only a bed
 // whose springs and friction are the scene's gets them; anything else is kept and reported. Lines for
 // the run log go to `notes` (the log is opened only once the input has passed every check).
 int resolve_materials(World& w, const Scene& sc, const json& bed, const std::string& in,
                       std::vector<std::string>& notes) {
-  const MaterialTable t = scene_table(sc);
+  const MaterialTable t = scene_material_table(sc);
   const bool same_size = t.size() == w.n_mat;
   bool same_springs = same_size, same_dashpots = same_size;
   if (same_size)
