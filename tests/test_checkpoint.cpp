@@ -527,6 +527,19 @@ class BadCheckpoint : public ::testing::Test {
 };
 TempDir* BadCheckpoint::dir_ = nullptr;
 
+// Fresh content digests for a file changed on purpose (and, once it is closed, h5::reseal_file for a
+// fresh seal): an intact file with wrong content, which the reader's own checks must refuse (damage is
+// the seal's and the digests' part, tested below).
+void reseal(const h5::File& f) {
+  h5::seal_tree(f.open_group("pilebed"));
+  f.write_attr(h5::kDigestAttr, f.content_digest());
+}
+
+// Where `needle` first occurs in `hay` (npos if nowhere).
+std::size_t find_bytes(const std::string& hay, const void* needle, std::size_t n) {
+  return hay.find(std::string(static_cast<const char*>(needle), n));
+}
+
 TEST_F(BadCheckpoint, MissingFile) { expect_refused(*dir_ / "nothing.h5", {"expected an existing HDF5 file"}); }
 
 TEST_F(BadCheckpoint, NotHdf5) {
@@ -558,13 +571,53 @@ TEST_F(BadCheckpoint, NewerAndInvalidSchemaVersion) {
     f.write_attr("schema_version", std::int32_t{kCheckpointSchemaVersion + 1});
     f.close();
   }
+  h5::reseal_file(p);
   expect_refused(p, {"/@schema_version", std::to_string(kCheckpointSchemaVersion + 1), "newer"});
   {
     h5::File f = h5::File::open_rw(p);
     f.write_attr("schema_version", std::int32_t{0});
     f.close();
   }
+  h5::reseal_file(p);
   expect_refused(p, {"/@schema_version"});
+  {
+    h5::File f = h5::File::open_rw(p);
+    f.write_attr("schema_version", std::int32_t{1});
+    f.close();
+  }
+  h5::reseal_file(p);
+  expect_refused(p, {"/@schema_version", "got 1", "before restart digests", "again"});
+}
+
+// Damage that HDF5 cannot see (a small dataset is stored without a checksum): 16 and 64 bytes of
+// /pilebed/bodies/x inverted, one bit of it flipped, an attribute's value changed, a member removed
+// without new digests. Each is refused before anything is used, naming the object.
+TEST_F(BadCheckpoint, DamagedBytesAreRefusedNamingTheObject) {
+  const std::string good = *dir_ / "good.h5";
+  const World w = read_checkpoint(good, "install").world;
+  ASSERT_LT(w.n_bodies() * sizeof(double), h5::kChunkThreshold) << "the test needs a contiguous dataset";
+  const std::string bytes = read_all(good);
+  const std::size_t at = find_bytes(bytes, w.bx.data(), w.n_bodies() * sizeof(double));
+  ASSERT_NE(at, std::string::npos) << "the body x values are not stored as they are";
+  ASSERT_EQ(find_bytes(bytes.substr(at + 1), w.bx.data(), w.n_bodies() * sizeof(double)), std::string::npos);
+  for (const std::size_t n : {std::size_t{64}, std::size_t{16}, std::size_t{0}}) {
+    std::string damaged = bytes;
+    if (n == 0) damaged[at + 13] = static_cast<char>(damaged[at + 13] ^ 0x10);  // one bit of one mantissa
+    for (std::size_t i = 0; i < n; ++i) damaged[at + 8 + i] = static_cast<char>(~damaged[at + 8 + i]);
+    const std::string p = *dir_ / "damaged.h5";
+    std::ofstream(p, std::ios::binary).write(damaged.data(), static_cast<std::streamsize>(damaged.size()));
+    expect_refused(p, {"/pilebed/bodies/x", "damaged"});
+  }
+  const std::string q = copy("attr_damaged.h5");
+  h5::File::open_rw(q).open_group("pilebed/counters").write_attr("step", std::int64_t{w.step + 1});
+  expect_refused(q, {"/pilebed/counters", "damaged"});
+  const std::string r = copy("removed.h5");
+  h5::File::open_rw(r).open_group("pilebed/stage/series").remove(
+      h5::File::open_read(good).open_group("pilebed/stage/series").children().at(0));
+  expect_refused(r, {"/pilebed/stage/series", "damaged"});
+  const std::string t = copy("root_damaged.h5");
+  h5::File::open_rw(t).write_attr("stage", std::string("instal"));
+  expect_refused(t, {": /: ", "damaged"});
 }
 
 TEST_F(BadCheckpoint, WrongStageNamesBoth) {
@@ -601,8 +654,10 @@ TEST_F(BadCheckpoint, MissingDataset) {
   {
     h5::File f = h5::File::open_rw(p);
     f.open_group("pilebed/contacts").remove("fs");
+    reseal(f);
     f.close();
   }
+  h5::reseal_file(p);
   expect_refused(p, {"/pilebed/contacts/fs", "expected a dataset"});
 }
 
@@ -614,8 +669,10 @@ TEST_F(BadCheckpoint, ShapeAndTypeMismatch) {
     const h5::Group b = f.open_group("pilebed/bodies");
     b.remove("vx");
     b.write("vx", std::vector<double>(static_cast<std::size_t>(nb - 1), 0.0));
+    reseal(f);
     f.close();
   }
+  h5::reseal_file(p);
   expect_refused(p, {"/pilebed/bodies/vx", "expected shape [" + std::to_string(nb) + "]",
                      "got shape [" + std::to_string(nb - 1) + "]"});
   const std::string q = copy("type.h5");
@@ -624,15 +681,19 @@ TEST_F(BadCheckpoint, ShapeAndTypeMismatch) {
     const h5::Group b = f.open_group("pilebed/bodies");
     b.remove("x");
     b.write("x", std::vector<std::int32_t>(static_cast<std::size_t>(nb), 0));
+    reseal(f);
     f.close();
   }
+  h5::reseal_file(q);
   expect_refused(q, {"/pilebed/bodies/x", "float64", "int32"});
   const std::string r = copy("attr.h5");
   {
     h5::File f = h5::File::open_rw(r);
     f.open_group("pilebed/counters").write_attr("step", 1.5);
+    reseal(f);
     f.close();
   }
+  h5::reseal_file(r);
   expect_refused(r, {"/pilebed/counters@step", "int64"});
 }
 
@@ -645,8 +706,10 @@ TEST_F(BadCheckpoint, ContactsThatDoNotBelongToTheState) {
     for (double& v : x) v += 10.0;  // the list rebuilt from these no longer has the saved contacts
     e.remove("xref");
     e.write("xref", x);
+    reseal(f);
     f.close();
   }
+  h5::reseal_file(p);
   expect_refused(p, {"/pilebed/contacts/key"});
 }
 
@@ -688,7 +751,6 @@ TEST(CheckpointOutput, AbandonedWriteLeavesTheOldFileAndNoTemporary) {
   {
     h5::AtomicFile a(p);
     a.file().write("half", std::vector<double>(1000, 1.0));
-    EXPECT_TRUE(fs::exists(a.temp_path()));
     // destroyed without commit, as when an exception unwinds a writer
   }
   EXPECT_EQ(digest_file(p), before);

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdio>
@@ -327,12 +328,25 @@ TEST(ShapesIo, FileMatchesTheSchemaPage) {
   for (const ShapeFit& x : s.fits) k += static_cast<std::int64_t>(x.id.size());
   const auto n = static_cast<std::int64_t>(s.fits.size());
 
+  // Content digests: the rows with <member> describe one on every object; check exactly that.
+  const std::string dg = std::string("@") + h5::kDigestAttr;
+  auto is_digest = [&](const std::string& p) { return p.size() > dg.size() && p.compare(p.size() - dg.size(), dg.size(), dg) == 0; };
+  int digests = 0;
   for (const std::string& p : have) {
+    if (is_digest(p)) { ++digests; continue; }
+    if (p.find('@') != std::string::npos) continue;
+    EXPECT_TRUE(std::find(have.begin(), have.end(), p + dg) != have.end()) << p << " has no content digest";
+  }
+  EXPECT_TRUE(std::find(have.begin(), have.end(), "/" + dg) != have.end()) << "the root has no content digest";
+  EXPECT_GE(digests, 30);
+  for (const std::string& p : have) {
+    if (is_digest(p)) continue;
     bool ok = false;
     for (const DocRow& r : doc) ok = ok || r.path == p;
     EXPECT_TRUE(ok) << p << " is in the file but not in results_schema/shapes.md";
   }
   for (const DocRow& r : doc) {
+    if (r.path.find('<') != std::string::npos) continue;  // the digest rows, checked above
     bool ok = false;
     for (const std::string& p : have) ok = ok || r.path == p;
     EXPECT_TRUE(ok) << r.path << " is documented but not in the file";
@@ -431,8 +445,10 @@ TEST_F(BadShapes, OtherFileType) {
 TEST_F(BadShapes, NewerVersion) {
   const std::string p = copy("newer.h5");
   h5::File::open_rw(p).write_attr("schema_version", std::int32_t{kShapesSchemaVersion + 1});
+  h5::reseal_file(p);
   expect_refused(p, {"/@schema_version", std::to_string(kShapesSchemaVersion + 1), "newer"});
   h5::File::open_rw(p).write_attr("schema_version", std::int32_t{0});
+  h5::reseal_file(p);
   expect_refused(p, {"/@schema_version"});
 }
 
@@ -442,7 +458,12 @@ TEST_F(BadShapes, EveryMissingPathIsNamed) {
   for (const std::string& path : h5::File::open_read(good_).list_contents()) {
     if (path.find('@') != std::string::npos) continue;
     const std::string p = copy("missing.h5");
-    h5::File::open_rw(p).remove(path.substr(1));
+    {
+      const h5::File f = h5::File::open_rw(p);
+      f.remove(path.substr(1));
+      h5::seal_tree(f);  // intact, but without the path: the reader must name it
+    }
+    h5::reseal_file(p);
     if (path == "/generator") {  // optional: the file reads, without generator settings
       EXPECT_FALSE(read_shapes(p).generator.has_value());
       continue;
@@ -462,7 +483,7 @@ TEST_F(BadShapes, EveryAttributeOfTheWrongTypeIsNamed) {
   int checked = 0;
   for (const std::string& path : h5::File::open_read(good_).list_contents()) {
     const std::size_t at = path.find('@');
-    if (at == std::string::npos) continue;
+    if (at == std::string::npos || path.substr(at + 1) == h5::kDigestAttr) continue;
     const std::string p = copy("attr.h5");
     {
       h5::File f = h5::File::open_rw(p);
@@ -477,7 +498,9 @@ TEST_F(BadShapes, EveryAttributeOfTheWrongTypeIsNamed) {
       }
       if (is_string) o.write_attr(name, 1.5);
       else o.write_attr(name, std::string("1.5"));
+      h5::seal_tree(f);
     }
+    h5::reseal_file(p);
     expect_refused_by([](const std::string& q) { read_shapes(q); }, p, {path});
     ++checked;
   }
@@ -486,13 +509,18 @@ TEST_F(BadShapes, EveryAttributeOfTheWrongTypeIsNamed) {
 
 namespace {
 
-// Replaces one dataset of a copy of the good file; the copy is closed when this returns.
+// Replaces one dataset of a copy of the good file and gives the file fresh content digests: an intact
+// file with wrong content, which the reader's own checks must refuse (damage is the digests' part).
 template <class T>
 std::string replaced(const std::string& p, const std::string& group, const std::string& ds, const std::vector<T>& v,
                      const h5::Shape& shape) {
-  const h5::File f = h5::File::open_rw(p);
-  f.remove(group + "/" + ds);
-  f.open_group(group).write(ds, v, shape);
+  {
+    const h5::File f = h5::File::open_rw(p);
+    f.remove(group + "/" + ds);
+    f.open_group(group).write(ds, v, shape);
+    h5::seal_tree(f);
+  }
+  h5::reseal_file(p);
   return p;
 }
 

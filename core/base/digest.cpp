@@ -6,7 +6,6 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
-#include <memory>
 #include <vector>
 
 #include "core/base/error.hpp"
@@ -20,27 +19,32 @@ std::string hex_digest(XXH64_hash_t h) {
   return buf;
 }
 
-struct StateFree {
-  void operator()(XXH64_state_t* s) const { XXH64_freeState(s); }
-};
-
 }  // namespace
 
 std::string digest_bytes(const void* data, std::size_t n) { return hex_digest(XXH64(data, n, 0)); }
 
+Digester::Digester() : state_(XXH64_createState()) {
+  if (!state_ || XXH64_reset(static_cast<XXH64_state_t*>(state_), 0) == XXH_ERROR)
+    throw Error("digest: cannot set up an XXH64 state");
+}
+Digester::~Digester() { XXH64_freeState(static_cast<XXH64_state_t*>(state_)); }
+void Digester::add(const void* data, std::size_t n) {
+  if (n > 0) XXH64_update(static_cast<XXH64_state_t*>(state_), data, n);
+}
+std::string Digester::hex() const { return hex_digest(XXH64_digest(static_cast<const XXH64_state_t*>(state_))); }
+
 std::string digest_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw InputError(path, "file", "a readable file", std::strerror(errno));
-  std::unique_ptr<XXH64_state_t, StateFree> st(XXH64_createState());
-  if (!st || XXH64_reset(st.get(), 0) == XXH_ERROR) throw Error("digest: cannot set up an XXH64 state");
+  Digester d;
   std::vector<char> buf(1 << 20);
   while (in) {
     in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
     const std::streamsize got = in.gcount();
-    if (got > 0) XXH64_update(st.get(), buf.data(), static_cast<std::size_t>(got));
+    if (got > 0) d.add(buf.data(), static_cast<std::size_t>(got));
   }
   if (in.bad()) throw InputError(path, "file", "a readable file", "read error");
-  return hex_digest(XXH64_digest(st.get()));
+  return d.hex();
 }
 
 }  // namespace pilebed

@@ -12,4 +12,19 @@ std::string digest_file(const std::string& path);
 // Of a buffer.
 std::string digest_bytes(const void* data, std::size_t n);
 
+// The same digest over a sequence of buffers, as if they were one: for content read piece by piece.
+class Digester {
+ public:
+  Digester();
+  ~Digester();
+  Digester(const Digester&) = delete;
+  Digester& operator=(const Digester&) = delete;
+  void add(const void* data, std::size_t n);
+  void add(const std::string& s) { add(s.data(), s.size()); }
+  std::string hex() const;  // "xxh64:..." of everything added so far
+
+ private:
+  void* state_;
+};
+
 }  // namespace pilebed

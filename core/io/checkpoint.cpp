@@ -363,7 +363,7 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   throw InputError(g.file(), p, expected, got);
 }
 
-Provenance check_header(const h5::File& f, const std::string& path) {
+Provenance check_header(const h5::File& f, const std::string& path, h5::Seal seal) {
   if (!f.has_attr("file_type"))
     throw InputError(path, "/@file_type", "\"" + std::string(kCheckpointFileType) + "\"",
                      "no such attribute (an HDF5 file, but not a pilebed checkpoint)");
@@ -375,9 +375,22 @@ Provenance check_header(const h5::File& f, const std::string& path) {
   if (p.schema_version > kCheckpointSchemaVersion)
     throw InputError(path, "/@schema_version", "at most " + std::to_string(kCheckpointSchemaVersion),
                      std::to_string(p.schema_version) + " (written by a newer pilebed: use that version to read it)");
-  if (p.schema_version < 1)
-    throw InputError(path, "/@schema_version", "a version from 1 to " + std::to_string(kCheckpointSchemaVersion),
-                     std::to_string(p.schema_version));
+  if (p.schema_version < kCheckpointSchemaVersion)
+    throw InputError(path, "/@schema_version", std::to_string(kCheckpointSchemaVersion),
+                     std::to_string(p.schema_version) +
+                         (p.schema_version == 1 ? " (written before restart digests: run the stage that wrote it again "
+                                                  "with this pilebed)"
+                                                : ""));
+  if (seal != h5::Seal::intact)
+    throw InputError(path, "file seal", "the seal pilebed writes in the first 4 KiB of every checkpoint",
+                     "none: the file was not written by pilebed, or its first bytes were overwritten");
+  // The root attributes (and the names of its members) are checked before any of them is used.
+  if (!f.has_attr(h5::kDigestAttr))
+    throw InputError(path, f.where(h5::kDigestAttr), "the digest of the root attributes", "none there");
+  const std::string stored = f.read_attr_string(h5::kDigestAttr), got = f.content_digest();
+  if (got != stored)
+    throw InputError(path, "/", "root attributes with the digest stored beside them (" + stored + ")",
+                     "attributes with digest " + got + ": the file is damaged");
   p.stage = f.read_attr_string("stage");
   p.program_version = f.read_attr_string("program_version");
   p.git_revision = f.read_attr_string("git_revision");
@@ -674,24 +687,32 @@ void write_checkpoint(const std::string& path, const World& w, const Provenance&
     write_observables(f, w);
     write_parameters(f, w);
     write_module(f, w, o, state);
+    // Digests last: every object of the module, then the root (its attributes and members).
+    h5::seal_tree(f.open_group("pilebed"));
+    f.write_attr(h5::kDigestAttr, f.content_digest());
   }
   out.commit();
 }
 
 Provenance read_provenance(const std::string& path) {
+  const h5::Seal seal = h5::check_seal(path, "/pilebed");
   const h5::File f = h5::File::open_read(path);
-  return check_header(f, path);
+  return check_header(f, path, seal);
 }
 
 Checkpoint read_checkpoint(const std::string& path, const std::string& expected_stage, bool allow_partial) {
+  // Every byte against the seal before HDF5 reads any (results_schema/checkpoint.md).
+  const h5::Seal seal = h5::check_seal(path, "/pilebed");
   h5::File f = h5::File::open_read(path);
   Checkpoint ck;
-  ck.provenance = check_header(f, path);
+  ck.provenance = check_header(f, path, seal);
   const Provenance& p = ck.provenance;
   if (!expected_stage.empty() && p.stage != expected_stage)
     throw InputError(path, "/@stage", "a checkpoint of stage '" + expected_stage + "'",
                      "one of stage '" + p.stage + "'");
   const Group m = f.open_group("pilebed");
+  // Every byte of the module is checked before one is used (results_schema/checkpoint.md).
+  h5::verify_tree(m);
   const Group counters = m.open_group("counters");
   if (p.partial && !allow_partial)
     throw InputError(path, "/@partial", "a finished '" + p.stage + "' checkpoint",
@@ -828,8 +849,9 @@ class Xdmf {
 std::string write_xdmf(const std::string& h5path) {
   const std::string xpath = xdmf_path_for(h5path);
   h5::check_output_path(xpath);
+  const h5::Seal seal = h5::check_seal(h5path, "/pilebed");
   const h5::File f = h5::File::open_read(h5path);
-  check_header(f, h5path);
+  check_header(f, h5path, seal);
   const Group m = f.open_group("pilebed");
   const double time = m.open_group("counters").read_attr<double>("time");
   const std::int64_t ne = f.open_group("particles/soil").shape("radius").at(0);

@@ -32,7 +32,8 @@ namespace pilebed {
 inline constexpr const char* kCheckpointFileType = "pilebed checkpoint";
 // Bump when a reader of the previous version would misread a new file (see the schema page for
 // the rule); readers refuse versions newer than their own.
-inline constexpr std::int32_t kCheckpointSchemaVersion = 1;
+// Version 2: content digests of the module and the root attributes (h5::seal_tree).
+inline constexpr std::int32_t kCheckpointSchemaVersion = 2;
 
 // Root attributes: where the file comes from.
 struct Provenance {
@@ -65,12 +66,13 @@ struct Checkpoint {
 void write_checkpoint(const std::string& path, const World& world, const Provenance& provenance,
                       const StageState& state);
 
-// Reads a checkpoint, checking in this order: an HDF5 file, file_type, schema_version, the stage
-// (unless expected_stage is empty), not partial (unless allow_partial), then every dataset's
-// presence, type and shape. Each failure is an InputError naming the file and the HDF5 path.
+// Reads a checkpoint, checking in this order: an HDF5 file, file_type, schema_version, the digest
+// of the root attributes, the stage (unless expected_stage is empty), every object of /pilebed
+// against its content digest, not partial (unless
+// allow_partial), then every dataset's presence, type and shape. Each failure is an InputError naming the file and the HDF5 path.
 Checkpoint read_checkpoint(const std::string& path, const std::string& expected_stage, bool allow_partial = false);
 
-// Only the root attributes (after the file_type and schema_version checks).
+// Only the root attributes (after the file_type, schema_version and root digest checks).
 Provenance read_provenance(const std::string& path);
 
 // The current time as ISO-8601 UTC, "2024-05-01T12:34:56Z".

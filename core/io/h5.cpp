@@ -3,16 +3,26 @@
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <hdf5.h>
 
 #include <algorithm>
+#include <csignal>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <functional>
 
+#include "core/base/digest.hpp"
 #include "core/base/error.hpp"
+
+// Exported by every HDF5 since 1.8.7 (its metadata checksum, Jenkins' lookup3), though declared only
+// in its private headers; File::image needs it to repair the superblock checksum of a file image.
+extern "C" std::uint32_t H5_checksum_metadata(const void* data, std::size_t len, std::uint32_t initval);
 
 namespace pilebed::h5 {
 
@@ -175,6 +185,14 @@ hid_t file_access_plist() {
   // Close every object with the file: a file that is renamed into place must be complete, and a
   // handle someone forgot would otherwise keep it open past the fsync.
   H5Pset_fclose_degree(fapl, H5F_CLOSE_STRONG);
+  // The 1.10 file format: checksums on the superblock, object headers, group storage and chunk
+  // indexes, so that damaged metadata is refused by the library instead of being followed. Capped at
+  // 1.10, so that every HDF5 from 1.10 on (h5py, ParaView) reads what we write.
+#if H5_VERSION_GE(1, 10, 2)
+  H5Pset_libver_bounds(fapl, H5F_LIBVER_V110, H5F_LIBVER_V110);
+#else
+  H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST);
+#endif
 #if H5_VERSION_GE(1, 10, 7)
   // Atomic renames, not locks, keep readers and writers apart; locks fail on some network file
   // systems and would turn a readable file into an error.
@@ -438,15 +456,17 @@ herr_t link_name_cb(hid_t, const char* name, const H5L_info_t*, void* data) {
   static_cast<std::vector<std::string>*>(data)->push_back(name);
   return 0;
 }
-}  // namespace
 
-std::vector<std::string> Group::children() const {
+std::vector<std::string> link_names(hid_t id, const std::string& file, const std::string& path) {
   std::vector<std::string> out;
   hsize_t idx = 0;
-  if (H5Literate(h_.id(), H5_INDEX_NAME, H5_ITER_INC, &idx, link_name_cb, &out) < 0)
-    throw InputError(file(), path(), "a readable group", h5_cause());
+  if (H5Literate(id, H5_INDEX_NAME, H5_ITER_INC, &idx, link_name_cb, &out) < 0)
+    throw InputError(file, path, "a readable group", h5_cause());
   return out;
 }
+}  // namespace
+
+std::vector<std::string> Group::children() const { return link_names(h_.id(), file(), path()); }
 
 void Group::check_count(const std::string& name, std::size_t n, const Shape& shape) const {
   if (count_of(shape) != static_cast<std::int64_t>(n))
@@ -558,6 +578,137 @@ PILEBED_H5_INSTANTIATE(std::uint64_t)
 PILEBED_H5_INSTANTIATE(std::uint8_t)
 #undef PILEBED_H5_INSTANTIATE
 
+// ---- content digests ----------------------------------------------------------------------------------
+
+namespace {
+
+// More than any checkpoint of the study scale holds by far; a damaged header that claims more is
+// refused before memory is asked for it.
+constexpr std::uint64_t kMaxDigestBytes = std::uint64_t{1} << 33;
+
+void add_u64(Digester& d, std::uint64_t v) { d.add(&v, sizeof v); }
+
+// The type (class, size, sign, byte order, string padding and character set) and the shape.
+void add_type_and_shape(Digester& d, hid_t t, const Shape& shape) {
+  d.add(describe_type(t));
+  add_u64(d, static_cast<std::uint64_t>(H5Tget_order(t) + 8));
+  if (H5Tget_class(t) == H5T_STRING) {
+    add_u64(d, static_cast<std::uint64_t>(H5Tis_variable_str(t) > 0));
+    add_u64(d, static_cast<std::uint64_t>(H5Tget_strpad(t) + 8));
+    add_u64(d, static_cast<std::uint64_t>(H5Tget_cset(t) + 8));
+  }
+  add_u64(d, shape.size());
+  for (std::int64_t v : shape) add_u64(d, static_cast<std::uint64_t>(v));
+}
+
+// The values of an attribute or dataset, read without conversion. `read(mem_type, buffer)` reads
+// them all.
+void add_values(Digester& d, const std::string& file, const std::string& where, hid_t t, const Shape& shape,
+                const std::function<herr_t(hid_t, void*)>& read) {
+  const std::uint64_t n = static_cast<std::uint64_t>(count_of(shape));
+  if (n == 0) return;
+  const H5T_class_t c = H5Tget_class(t);
+  if (c == H5T_STRING && H5Tis_variable_str(t) > 0) {
+    if (n > kMaxDigestBytes / sizeof(char*)) throw InputError(file, where, "a plausible size", std::to_string(n) + " strings");
+    Tmp mt(H5Tcopy(H5T_C_S1));
+    H5Tset_size(mt, H5T_VARIABLE);
+    H5Tset_cset(mt, H5Tget_cset(t));
+    std::vector<char*> p(n, nullptr);
+    if (read(mt, p.data()) < 0) throw InputError(file, where, "readable strings", h5_cause());
+    for (char* q : p) {
+      const std::string v = q ? q : "";
+      add_u64(d, v.size());
+      d.add(v);
+      H5free_memory(q);
+    }
+    return;
+  }
+  // Only the classes this wrapper writes; a compound could hide pointers (variable-length members).
+  if (c != H5T_INTEGER && c != H5T_FLOAT && c != H5T_STRING)
+    throw InputError(file, where, "values of a fixed-size type", describe_type(t));
+  const std::uint64_t sz = H5Tget_size(t);
+  if (sz == 0 || n > kMaxDigestBytes / sz)
+    throw InputError(file, where, "a plausible size", std::to_string(n) + " values of " + std::to_string(sz) + " bytes");
+  std::vector<unsigned char> buf(static_cast<std::size_t>(n * sz));
+  Tmp mt(H5Tcopy(t));  // the stored type: no conversion, the bytes as they are in the file
+  if (read(mt, buf.data()) < 0) throw InputError(file, where, "readable values", h5_cause());
+  d.add(buf.data(), buf.size());
+}
+
+void add_attrs(Digester& d, const Object& o, hid_t id) {
+  for (const std::string& name : o.attr_names()) {
+    if (name == kDigestAttr) continue;
+    Tmp a(open_attr(o, id, name));
+    Tmp t(H5Aget_type(a));
+    Tmp sp(H5Aget_space(a));
+    if (t < 0 || sp < 0) throw InputError(o.file(), o.where(name), "a readable attribute", h5_cause());
+    const Shape shape = space_shape(sp);
+    add_u64(d, name.size());
+    d.add(name);
+    add_type_and_shape(d, t, shape);
+    add_values(d, o.file(), o.where(name), t, shape, [&](hid_t mt, void* buf) { return H5Aread(a, mt, buf); });
+  }
+}
+
+// Every object of the tree under g, g first, then each child in name order (groups depth first).
+void walk_tree(const Group& g, int depth, const std::function<void(const Object&)>& f) {
+  // Our trees are four levels deep; a damaged file can link a group into itself.
+  if (depth > 32) throw InputError(g.file(), g.path(), "a tree of groups at most 32 deep", "a deeper tree (a cycle?)");
+  f(g);
+  for (const std::string& name : g.children()) {
+    const Object o = g.open(name);
+    if (o.is_group()) walk_tree(g.open_group(name), depth + 1, f);
+    else f(o);
+  }
+}
+
+}  // namespace
+
+bool Object::is_group() const { return H5Iget_type(h_.id()) == H5I_GROUP || H5Iget_type(h_.id()) == H5I_FILE; }
+
+std::string Object::content_digest() const {
+  Digester d;
+  const H5I_type_t kind = H5Iget_type(h_.id());
+  if (kind == H5I_DATASET) {
+    Tmp t(H5Dget_type(h_.id()));
+    Tmp sp(H5Dget_space(h_.id()));
+    if (t < 0 || sp < 0) throw InputError(file(), path(), "a readable dataset", h5_cause());
+    const Shape shape = space_shape(sp);
+    d.add("dataset");
+    add_type_and_shape(d, t, shape);
+    add_values(d, file(), path(), t, shape, [&](hid_t mt, void* buf) {
+      return H5Dread(h_.id(), mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf);
+    });
+  } else if (kind == H5I_GROUP || kind == H5I_FILE) {
+    // Its members by name: a removed, added or renamed member changes the group's digest.
+    d.add("group");
+    for (const std::string& name : link_names(h_.id(), file(), path())) {
+      add_u64(d, name.size());
+      d.add(name);
+    }
+  } else {
+    throw InputError(file(), path(), "a group or a dataset", "an HDF5 object of another kind");
+  }
+  add_attrs(d, *this, h_.id());
+  return d.hex();
+}
+
+void seal_tree(const Group& g) {
+  walk_tree(g, 0, [](const Object& o) { o.write_attr(kDigestAttr, o.content_digest()); });
+}
+
+void verify_tree(const Group& g) {
+  walk_tree(g, 0, [](const Object& o) {
+    if (!o.has_attr(kDigestAttr))
+      throw InputError(o.file(), o.where(kDigestAttr), "the content digest of " + o.path(), "none there");
+    const std::string stored = o.read_attr_string(kDigestAttr);
+    const std::string got = o.content_digest();
+    if (got != stored)
+      throw InputError(o.file(), o.path(), "content with the digest stored beside it (" + stored + ")",
+                       "content with digest " + got + ": the file is damaged");
+  });
+}
+
 // ---- File ---------------------------------------------------------------------------------------------
 
 bool is_hdf5(const std::string& path) {
@@ -580,6 +731,43 @@ File File::create(const std::string& path) {
   hid_t root = H5Gopen2(f, "/", H5P_DEFAULT);
   if (root < 0) throw Error(path + ": cannot open the root group (" + h5_cause() + ")");
   return File(std::move(fh), Handle(root), std::make_shared<const std::string>(path));
+}
+
+File File::create_in_memory(const std::string& name) {
+  silence();
+  Tmp fapl(file_access_plist());
+  // No backing store: HDF5 never touches the disk, so it never meets an I/O error (HDF5 1.10 leaves a
+  // dataset whose flush failed half-closed, and its exit handler then crashes on it).
+  if (H5Pset_fapl_core(fapl, 16 << 20, false) < 0) throw Error(name + ": cannot set up an in-memory HDF5 file (" + h5_cause() + ")");
+  Tmp fcpl(H5Pcreate(H5P_FILE_CREATE));
+  H5Pset_obj_track_times(fcpl, false);
+  H5Pset_userblock(fcpl, kSealBytes);  // room for the seal (AtomicFile::commit)
+  hid_t f = H5Fcreate(name.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
+  if (f < 0) throw Error(name + ": cannot create an in-memory HDF5 file (" + h5_cause() + ")");
+  Handle fh(f);
+  hid_t root = H5Gopen2(f, "/", H5P_DEFAULT);
+  if (root < 0) throw Error(name + ": cannot open the root group (" + h5_cause() + ")");
+  return File(std::move(fh), Handle(root), std::make_shared<const std::string>(name));
+}
+
+std::vector<unsigned char> File::image() const {
+  flush();
+  const ssize_t n = H5Fget_file_image(file_h_.id(), nullptr, 0);
+  if (n < 0) write_fail(file(), "/", "take the file image");
+  std::vector<unsigned char> buf(static_cast<std::size_t>(n));
+  if (n > 0 && H5Fget_file_image(file_h_.id(), buf.data(), buf.size()) != n) write_fail(file(), "/", "take the file image");
+  // HDF5 1.10 clears the superblock's status flags in the image after checksumming it, so a version 2
+  // or 3 superblock comes out with a stale checksum and the file would not open. Its checksum is
+  // computed again over the same fields (signature to root object header address), with HDF5's own
+  // metadata checksum.
+  if (buf.size() >= 12 && (buf[8] == 2 || buf[8] == 3)) {
+    const std::size_t len = 12 + 4 * static_cast<std::size_t>(buf[9]);
+    if (buf.size() >= len + 4) {
+      const std::uint32_t c = H5_checksum_metadata(buf.data(), len, 0);
+      for (int i = 0; i < 4; ++i) buf[len + i] = static_cast<unsigned char>(c >> (8 * i));  // little-endian
+    }
+  }
+  return buf;
 }
 
 File File::open_read(const std::string& path) { return open_existing(path, H5F_ACC_RDONLY); }
@@ -647,6 +835,128 @@ std::vector<std::string> File::list_contents() const {
   return out;
 }
 
+// ---- file seal ------------------------------------------------------------------------------------
+
+namespace {
+
+constexpr const char* kSealMagic = "pilebed file seal 1\n";
+
+std::string seal_text(std::uint64_t size, const std::string& digest) {
+  return std::string(kSealMagic) + "size " + std::to_string(size) + "\n" + "digest " + digest + "\n";
+}
+
+// The digest of the rest of a file, read with plain I/O from where it stands.
+std::string digest_after_seal(std::FILE* f) {
+  Digester d;
+  std::vector<char> buf(1 << 20);
+  std::size_t got;
+  while ((got = std::fread(buf.data(), 1, buf.size(), f)) > 0) d.add(buf.data(), got);
+  return d.hex();
+}
+
+}  // namespace
+
+std::vector<unsigned char> sealed(const std::string& path, const std::vector<unsigned char>& hdf5_part) {
+  static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
+  if (hdf5_part.size() < 8 || std::memcmp(hdf5_part.data(), sig, 8) != 0)
+    throw Error(path + ": cannot seal the file: its HDF5 part does not start with the HDF5 signature");
+  const std::string text = seal_text(kSealBytes + hdf5_part.size(), digest_bytes(hdf5_part.data(), hdf5_part.size()));
+  std::vector<unsigned char> out(kSealBytes, 0);
+  std::memcpy(out.data(), text.data(), text.size());
+  out.insert(out.end(), hdf5_part.begin(), hdf5_part.end());
+  return out;
+}
+
+Seal check_seal(const std::string& path, const std::string& root) {
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) return Seal::absent;  // the opener says why
+  std::string head(kSealBytes, '\0');
+  const std::size_t n = std::fread(head.data(), 1, kSealBytes, f);
+  const std::size_t magic = std::strlen(kSealMagic);
+  if (n < magic || head.compare(0, magic, kSealMagic) != 0) {
+    std::fclose(f);
+    return Seal::absent;
+  }
+  unsigned long long size = 0;
+  char digest[64] = "";
+  const bool parsed = std::sscanf(head.c_str() + magic, "size %llu\ndigest %63s", &size, digest) == 2;
+  std::fseek(f, 0, SEEK_END);
+  const long actual = std::ftell(f);
+  std::string got;
+  if (parsed && actual >= 0 && static_cast<unsigned long long>(actual) == size) {
+    std::fseek(f, static_cast<long>(kSealBytes), SEEK_SET);
+    got = digest_after_seal(f);
+  }
+  std::fclose(f);
+  if (!parsed) throw InputError(path, "file seal", "a seal of the form \"size N, digest xxh64:…\"", "an unreadable one: the file is damaged");
+  if (parsed && actual >= 0 && static_cast<unsigned long long>(actual) == size && got == digest) return Seal::intact;
+  const std::string where = locate_damage(path, root);
+  if (actual < 0 || static_cast<unsigned long long>(actual) != size)
+    throw InputError(path, where.empty() ? std::string("file") : where, std::to_string(size) + " bytes, as its seal records",
+                     std::to_string(actual) + " bytes: the file was cut short or changed, it is damaged");
+  throw InputError(path, where.empty() ? std::string("file") : where,
+                   "bytes matching the file's seal (" + std::string(digest) + ")",
+                   "digest " + got + ": the file is damaged" +
+                       (where.empty() ? std::string(" (HDF5 could not read far enough to name the object)") : ""));
+}
+
+void reseal_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path, "file", "a readable file");
+  std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  in.close();
+  if (bytes.size() <= kSealBytes) throw InputError(path, "file", "a sealed file", "a file of " + std::to_string(bytes.size()) + " bytes");
+  bytes = sealed(path, std::vector<unsigned char>(bytes.begin() + kSealBytes, bytes.end()));
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  if (!out) throw Error(path + ": cannot write the new seal");
+}
+
+std::string locate_damage(const std::string& path, const std::string& root) {
+  int fd[2];
+  if (::pipe(fd) != 0) return {};
+  std::fflush(nullptr);
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(fd[0]);
+    ::close(fd[1]);
+    return {};
+  }
+  if (pid == 0) {
+    // The child: HDF5 may crash or loop on damaged metadata, so this part runs where it cannot harm.
+    ::close(fd[0]);
+    for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGALRM}) std::signal(sig, SIG_DFL);
+    // A few seconds, more for a big file: a damaged file can send HDF5 into a loop.
+    struct stat st {};
+    const long mb = ::stat(path.c_str(), &st) == 0 ? static_cast<long>(st.st_size >> 20) : 0;
+    ::alarm(static_cast<unsigned>(3 + mb / 8));
+    std::string found;
+    try {
+      const File f = File::open_read(path);
+      if (f.has_attr(kDigestAttr) && f.read_attr_string(kDigestAttr) != f.content_digest()) found = "/";
+      if (found.empty()) verify_tree(root == "/" ? static_cast<const Group&>(f) : f.open_group(root.substr(1)));
+    } catch (const InputError& e) {
+      found = e.field();
+    } catch (...) {
+    }
+    ssize_t w = ::write(fd[1], found.data(), found.size());
+    (void)w;
+    ::_exit(0);
+  }
+  ::close(fd[1]);
+  std::string out;
+  char buf[512];
+  ssize_t k;
+  while ((k = ::read(fd[0], buf, sizeof buf)) > 0) out.append(buf, static_cast<std::size_t>(k));
+  ::close(fd[0]);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) return {};
+  // The field of a digest error is the object's path; "<path>@xxh64" when its digest is missing.
+  const std::size_t at = out.find('@');
+  return at == std::string::npos ? out : out.substr(0, at);
+}
+
 // ---- safe output ----------------------------------------------------------------------------------
 
 void check_output_path(const std::string& path) {
@@ -669,62 +979,39 @@ std::string temp_name_for(const std::string& final_path, long pid) {
   return dir.empty() ? name : (dir / name).string();
 }
 
-AtomicFile::AtomicFile(const std::string& final_path) : final_(final_path) {
-  check_output_path(final_path);
-  remove_stale_temps(final_path);
-  temp_ = temp_name_for(final_path, static_cast<long>(::getpid()));
-  file_ = File::create(temp_);
-}
+namespace {
 
-AtomicFile::~AtomicFile() {
-  if (committed_) return;
-  try {
-    file_.close();
-  } catch (...) {
-    // Nothing to report: the temporary file is removed either way.
-  }
-  ::unlink(temp_.c_str());
-}
-
-void AtomicFile::commit() {
-  if (committed_) return;
-  try {
-    file_.flush();
-    file_.close();
-    fsync_path(temp_, false);
-    if (::rename(temp_.c_str(), final_.c_str()) != 0)
-      throw Error(final_ + ": cannot rename the finished temporary file into place: " + std::strerror(errno));
-    committed_ = true;
-    fsync_path(parent_dir(final_), true);
-  } catch (...) {
-    if (!committed_) ::unlink(temp_.c_str());
-    committed_ = true;  // nothing left for the destructor
-    throw;
-  }
-}
-
-void write_text_atomic(const std::string& path, const std::string& content) {
-  check_output_path(path);
+// Writes `n` bytes to `path` by the protocol of AtomicFile; errors name the final path.
+void write_bytes_atomic(const std::string& path, const void* data, std::size_t n) {
   remove_stale_temps(path);
   const std::string tmp = temp_name_for(path, static_cast<long>(::getpid()));
+  const std::string as = " (written as " + std::filesystem::path(tmp).filename().string() + ")";
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  if (fd < 0) throw Error(tmp + ": cannot create: " + std::strerror(errno));
+  if (fd < 0) throw Error(path + ": cannot create" + as + ": " + std::strerror(errno));
+  const char* p = static_cast<const char*>(data);
   std::size_t off = 0;
-  while (off < content.size()) {
-    const ssize_t n = ::write(fd, content.data() + off, content.size() - off);
-    if (n < 0) {
+  while (off < n) {
+    const ssize_t k = ::write(fd, p + off, n - off);
+    if (k < 0) {
       if (errno == EINTR) continue;
       const int err = errno;
       ::close(fd);
       ::unlink(tmp.c_str());
-      throw Error(tmp + ": write failed: " + std::strerror(err));
+      throw Error(path + ": write failed after " + std::to_string(off) + " of " + std::to_string(n) + " bytes" + as +
+                  ": " + std::strerror(err) + "; nothing was changed under this name");
     }
-    off += static_cast<std::size_t>(n);
+    off += static_cast<std::size_t>(k);
   }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+  if (::fsync(fd) != 0) {
+    const int err = errno;
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    throw Error(path + ": cannot flush to disk" + as + ": " + std::strerror(err));
+  }
+  if (::close(fd) != 0) {
     const int err = errno;
     ::unlink(tmp.c_str());
-    throw Error(tmp + ": cannot flush to disk: " + std::strerror(err));
+    throw Error(path + ": cannot close" + as + ": " + std::strerror(err));
   }
   if (::rename(tmp.c_str(), path.c_str()) != 0) {
     const int err = errno;
@@ -732,6 +1019,36 @@ void write_text_atomic(const std::string& path, const std::string& content) {
     throw Error(path + ": cannot rename the finished temporary file into place: " + std::strerror(err));
   }
   fsync_path(parent_dir(path), true);
+}
+
+}  // namespace
+
+AtomicFile::AtomicFile(const std::string& final_path) : final_(final_path) {
+  check_output_path(final_path);
+  file_ = File::create_in_memory(final_path);
+}
+
+AtomicFile::~AtomicFile() {
+  if (committed_) return;
+  try {
+    file_.close();
+  } catch (...) {
+    // Nothing to report: nothing is on disk before commit.
+  }
+}
+
+void AtomicFile::commit() {
+  if (committed_) return;
+  committed_ = true;  // whatever happens below, nothing is left for the destructor
+  // The image is the HDF5 part; its superblock already places it after the user block.
+  const std::vector<unsigned char> bytes = sealed(final_, file_.image());
+  file_.close();
+  write_bytes_atomic(final_, bytes.data(), bytes.size());
+}
+
+void write_text_atomic(const std::string& path, const std::string& content) {
+  check_output_path(path);
+  write_bytes_atomic(path, content.data(), content.size());
 }
 
 }  // namespace pilebed::h5

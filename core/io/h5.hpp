@@ -88,6 +88,11 @@ class Object {
   // For the schema test and the loaders: "<path>@<name>".
   std::string where(const std::string& attr) const;
 
+  bool is_group() const;
+  // The digest of what the object stores (see "Content digests" below): InputError naming the
+  // path if it cannot be read.
+  std::string content_digest() const;
+
  protected:
   Object() = default;
   Object(Handle h, std::shared_ptr<const std::string> file, std::string path)
@@ -143,10 +148,14 @@ class File : public Group {
   // Creates (truncates) a file for writing. Error if it cannot.
   static File create(const std::string& path);
   // Opens an existing file: InputError if it is missing, not HDF5, truncated or unreadable.
+  // Creates a file in memory only (`name` is for messages); image() gives its bytes.
+  static File create_in_memory(const std::string& name);
   static File open_read(const std::string& path);
   static File open_rw(const std::string& path);
   File() = default;
   void flush() const;
+  // The bytes of the whole file as it stands (flushed first): a complete HDF5 file.
+  std::vector<unsigned char> image() const;
   // Closes the file and every object still open in it; the data is then in the OS's hands.
   void close();
   // Every link below the root ("/a/b") and every attribute ("/a/b@name", "/@name" for the root),
@@ -160,6 +169,55 @@ class File : public Group {
   Handle file_h_;
 };
 
+// ---- content digests ---------------------------------------------------------------------------------
+//
+// Fletcher-32 covers only chunked datasets; a restart also reads small datasets and attributes. A
+// content digest covers all of it: for every object, its attributes in name order (name, type,
+// shape, values as stored; the attribute kDigestAttr itself excluded) and, for a dataset, its type,
+// shape and values as stored (little-endian, as written; variable-length strings by their
+// characters). Values of other classes than the ones this wrapper writes (integer, float, string)
+// are refused.
+
+inline constexpr const char* kDigestAttr = "xxh64";
+
+// A group's content is its attributes and the names of its members, so that a member removed,
+// added or renamed changes the group's digest.
+
+// Gives every object of the tree under g (g included) its content digest as attribute kDigestAttr.
+void seal_tree(const Group& g);
+
+// Checks every object of the tree against its kDigestAttr, g first, then each member in name order
+// (groups depth first): InputError naming the first object that has none or whose content differs.
+void verify_tree(const Group& g);
+
+// ---- file seal ------------------------------------------------------------------------------------
+//
+// Every file written through AtomicFile begins with a 4 KiB HDF5 user block (which HDF5 and every HDF5
+// tool skip) holding a seal in plain text: "pilebed file seal 1", the file's size, and the XXH64 digest
+// of every byte after the block. A reader checks the seal with plain I/O before HDF5 parses anything,
+// so no damaged byte reaches HDF5 (whose 1.10 parser can crash on damaged metadata).
+
+inline constexpr std::size_t kSealBytes = 4096;
+enum class Seal { absent, intact };
+
+// The bytes of a sealed file: the seal block, then `hdf5_part` (an image made with a kSealBytes user
+// block, which starts at the HDF5 signature). `path` is for messages.
+std::vector<unsigned char> sealed(const std::string& path, const std::vector<unsigned char>& hdf5_part);
+
+// `absent` for a file without a seal (not written by pilebed, or missing: the opener says why),
+// `intact` when every byte matches it. Otherwise an InputError naming the file and, when it can be
+// found, the first object under `root` whose content digest differs (located by reading the file in a
+// child process, where a crash of HDF5 harms nothing).
+Seal check_seal(const std::string& path, const std::string& root);
+
+// A fresh seal over the file's current bytes: for tests and tools that change a sealed file on purpose
+// (through the HDF5 API: the seal then no longer matches, as it should not).
+void reseal_file(const std::string& path);
+
+// The first object under `root` (the root's own attributes first) whose content differs from its
+// content digest, or "" if the file cannot be read far enough to say; runs in a child process.
+std::string locate_damage(const std::string& path, const std::string& root);
+
 // Whether a file starts with the HDF5 signature (missing file: false).
 bool is_hdf5(const std::string& path);
 
@@ -169,12 +227,14 @@ bool is_hdf5(const std::string& path);
 // InputError before any work is done.
 void check_output_path(const std::string& path);
 
-// Writes to a temporary file beside the final one (".<name>.tmp.<pid>"), and on commit(): flush,
-// close, fsync the file, rename it over the final name, fsync the folder. A process killed at any
-// moment therefore leaves either the old file or the new one under the final name, never a part.
-// Destroyed without commit (an exception, say), the temporary file is removed. Temporary files
-// left by killed processes whose pid no longer runs are removed when the next writer of the same
-// name starts.
+// Builds the file in memory (HDF5's core driver, no backing store), and on commit() writes its bytes
+// to a temporary file beside the final one (".<name>.tmp.<pid>"), fsyncs it, renames it over the final
+// name and fsyncs the folder. A process killed at any moment therefore leaves either the old file or the
+// new one under the final name, never a part; a write that fails (a full disk, a file-size limit)
+// removes the temporary file and throws an Error naming the final path, with the old file untouched.
+// HDF5 itself never writes to disk here, so it never meets an I/O error. Destroyed without commit (an
+// exception, say), nothing was written. Temporary files left by killed processes whose pid no longer
+// runs are removed when the next writer of the same name commits.
 class AtomicFile {
  public:
   explicit AtomicFile(const std::string& final_path);
@@ -182,12 +242,11 @@ class AtomicFile {
   AtomicFile(const AtomicFile&) = delete;
   AtomicFile& operator=(const AtomicFile&) = delete;
   File& file() { return file_; }
-  const std::string& temp_path() const { return temp_; }
   const std::string& final_path() const { return final_; }
   void commit();
 
  private:
-  std::string final_, temp_;
+  std::string final_;
   File file_;
   bool committed_ = false;
 };

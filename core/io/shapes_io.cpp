@@ -99,7 +99,7 @@ std::vector<std::int64_t> read_offsets(const Group& g, const std::string& name, 
 
 // ---- root attributes ---------------------------------------------------------------------------------
 
-Provenance read_header(const h5::File& f, const std::string& path) {
+Provenance read_header(const h5::File& f, const std::string& path, h5::Seal seal) {
   if (!f.has_attr("file_type"))
     throw InputError(path, "/@file_type", "\"" + std::string(kShapesFileType) + "\"",
                      "no such attribute (an HDF5 file, but not a pilebed file)");
@@ -112,9 +112,15 @@ Provenance read_header(const h5::File& f, const std::string& path) {
   if (p.schema_version > kShapesSchemaVersion)
     throw InputError(path, "/@schema_version", "at most " + std::to_string(kShapesSchemaVersion),
                      std::to_string(p.schema_version) + " (written by a newer pilebed: use that version to read it)");
-  if (p.schema_version < 1)
-    throw InputError(path, "/@schema_version", "a version from 1 to " + std::to_string(kShapesSchemaVersion),
-                     std::to_string(p.schema_version));
+  if (p.schema_version < kShapesSchemaVersion)
+    throw InputError(path, "/@schema_version", std::to_string(kShapesSchemaVersion),
+                     std::to_string(p.schema_version) +
+                         (p.schema_version == 1 ? " (written before content digests: run pilebed-fit again)" : ""));
+  if (seal != h5::Seal::intact)
+    throw InputError(path, "file seal", "the seal pilebed writes in the first 4 KiB of every shapes file",
+                     "none: the file was not written by pilebed, or its first bytes were overwritten");
+  // Every object against its content digest before anything else is read (results_schema/shapes.md).
+  h5::verify_tree(f);
   p.program_version = f.read_attr_string("program_version");
   p.git_revision = f.read_attr_string("git_revision");
   p.stage = f.read_attr_string("stage");
@@ -283,21 +289,24 @@ void write_shapes(const std::string& path, const ShapeSet& set) {
     g.write_attr("spread", s.spread);
     g.write_attr("seed", std::uint64_t{s.seed});
   }
+  h5::seal_tree(f);
   af.commit();
 }
 
 // ---- reading -------------------------------------------------------------------------------------------
 
 std::vector<TwoDiscTemplate> read_shape_templates(const std::string& path) {
+  const h5::Seal seal = h5::check_seal(path, "/");  // every byte, before HDF5 reads any
   const h5::File f = h5::File::open_read(path);
-  read_header(f, path);
+  read_header(f, path, seal);
   return to_templates(read_template_columns(f));
 }
 
 ShapeSet read_shapes(const std::string& path) {
+  const h5::Seal seal = h5::check_seal(path, "/");  // every byte, before HDF5 reads any
   const h5::File f = h5::File::open_read(path);
   ShapeSet set;
-  set.provenance = read_header(f, path);
+  set.provenance = read_header(f, path, seal);
   set.source = f.read_attr_string("source");
   set.source_digest = f.read_attr_string("source_digest");
 

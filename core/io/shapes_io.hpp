@@ -19,7 +19,8 @@ namespace pilebed {
 inline constexpr const char* kShapesFileType = "pilebed shapes";
 // Bump when a reader of the previous version would misread a new file (rule:
 // results_schema/shapes.md, "Versioning"); readers refuse newer versions.
-inline constexpr int kShapesSchemaVersion = 1;
+// Version 2: every object carries its content digest (h5::seal_tree).
+inline constexpr int kShapesSchemaVersion = 2;
 
 struct ShapeSet {
   std::vector<ShapeFit> fits;  // one per grain, in input order
