@@ -686,7 +686,7 @@ MaterialTable material_table_from_json_text(const std::string& text, const std::
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // malformed, or a number out of range (1e999)
     throw InputError(file, path, "valid JSON", e.what());
   }
   return material_table_from_json(j, file, path);

@@ -281,6 +281,8 @@ std::vector<Outline> read_outlines_json(std::istream& in, const std::string& nam
     const std::size_t at = std::min<std::size_t>(e.byte, text.size());
     const long line = 1 + static_cast<long>(std::count(text.begin(), text.begin() + at, '\n'));
     throw InputError(name, "line " + std::to_string(line), "valid JSON", e.what());
+  } catch (const json::exception& e) {  // a number out of range (1e999)
+    throw InputError(name, "JSON", "numbers a double can hold", e.what());
   }
   if (!doc.is_object() || !doc.contains("grains"))
     throw InputError(name, "grains", "an object with a \"grains\" array",

@@ -84,7 +84,9 @@ void apply_override(json& j, const std::string& file, const std::string& ov) {
 
 }  // namespace
 
-Scene scene_from_json(const json& j0, const std::string& file, const std::vector<std::string>& overrides) {
+namespace {
+
+Scene read_scene(const json& j0, const std::string& file, const std::vector<std::string>& overrides) {
   json j = j0;
   if (!j.is_object()) throw InputError(file, "scene", "a JSON object");
   for (const std::string& ov : overrides) apply_override(j, file, ov);
@@ -230,6 +232,17 @@ Scene scene_from_json(const json& j0, const std::string& file, const std::vector
   return s;
 }
 
+}  // namespace
+
+Scene scene_from_json(const json& j, const std::string& file, const std::vector<std::string>& overrides) {
+  try {
+    return read_scene(j, file, overrides);
+  } catch (const json::exception& e) {
+    // A value the checks above cannot even print: a string that is not UTF-8, say.
+    throw InputError(file, "scene", "well-formed values (strings in UTF-8)", e.what());
+  }
+}
+
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
   std::ifstream in(path);
   if (!in) throw InputError(path, "file", "a readable scene file (JSON)");
@@ -238,6 +251,8 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
     j = json::parse(in);
   } catch (const json::parse_error& e) {
     throw InputError(path, "JSON at byte " + std::to_string(e.byte), "well-formed JSON", e.what());
+  } catch (const json::exception& e) {
+    throw InputError(path, "JSON", "numbers a double can hold", e.what());  // 1e999, say
   }
   return scene_from_json(j, path, overrides);
 }
