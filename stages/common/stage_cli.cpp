@@ -1,10 +1,13 @@
 #include "stages/common/stage_cli.hpp"
 
+#include <fcntl.h>
 #include <omp.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <iostream>
 
@@ -20,6 +23,25 @@ double now_s() {
 }
 
 Stage stage_enum(const std::string& s) { return stage_from_string(s, "stage"); }
+
+// "<dir>/.<name>.finishing/": where finish() prepares the output before it appears under its name.
+std::filesystem::path finishing_dir_for(const std::string& out) {
+  const std::filesystem::path p(out);
+  return p.parent_path() / ("." + p.filename().string() + ".finishing");
+}
+
+void rename_into_place(const std::string& from, const std::string& to) {
+  if (std::rename(from.c_str(), to.c_str()) != 0)
+    throw Error(to + ": cannot rename the finished file into place: " + std::strerror(errno));
+}
+
+// The renames as durable as the atomic writes themselves (some file systems refuse a folder fsync).
+void fsync_folder(const std::filesystem::path& dir) {
+  const int fd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd < 0) return;
+  ::fsync(fd);
+  ::close(fd);
+}
 
 }  // namespace
 
@@ -170,8 +192,17 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
                       const std::vector<Capacity>& capacities, const std::vector<std::string>& rolling) {
   World& w = const_cast<World&>(w0);
   evaluate_ledger(w);
-  write_checkpoint(opt_.out, w, provenance(), state);
-  write_xdmf(opt_.out);
+  // The output appears under its name last, once the run is ok in the index: the checkpoint and its
+  // sidecar are written into a hidden folder beside it, the index records them, then the sidecar and
+  // the checkpoint are renamed into place. A stage killed before that leaves no output (make runs it
+  // again, and it resumes from the rolling file, removed only after); killed after, a complete one.
+  const std::filesystem::path out(opt_.out), finishing = finishing_dir_for(opt_.out);
+  std::error_code ec;
+  std::filesystem::create_directories(finishing, ec);
+  if (ec) throw Error(finishing.string() + ": cannot create the folder the output is finished in: " + ec.message());
+  const std::string staged = (finishing / out.filename()).string();
+  write_checkpoint(staged, w, provenance(), state);
+  write_xdmf(staged);
   const double wall = now_s() - t0_;
   const Ledger& L = w.ledger;
   char buf[256];
@@ -190,13 +221,17 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
     index_->add_metrics(run_id_, m);
     if (!capacities.empty()) index_->add_capacities(run_id_, capacities);
     RunFinish f;
-    f.output_digest = digest_file(opt_.out);
+    f.output_digest = digest_file(staged);
     f.output_path = opt_.out;
     f.wall_time_s = wall;
     f.steps = steps;
     index_->finish_run(run_id_, RunStatus::ok, f);
     tx.commit();
   }
+  rename_into_place(xdmf_path_for(staged), xdmf_path_for(opt_.out));
+  rename_into_place(staged, opt_.out);
+  std::filesystem::remove(finishing, ec);
+  fsync_folder(out.parent_path());
   for (const std::string& r : rolling) std::filesystem::remove(r), std::filesystem::remove(xdmf_path_for(r));
   done_ = true;
   std::snprintf(buf, sizeof buf, "done: %lld steps in %.1f s -> %s", static_cast<long long>(steps), wall, opt_.out.c_str());
