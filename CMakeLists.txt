@@ -83,6 +83,9 @@ file(GLOB PILEBED_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/*.cpp
 if(PILEBED_TEST_SOURCES)
   add_executable(pilebed_tests ${PILEBED_TEST_SOURCES})
   target_link_libraries(pilebed_tests PRIVATE pilebed_core GTest::gtest_main)
+  # test_stage_kill.cpp compares two checkpoints object by object through the HDF5 C API.
+  target_include_directories(pilebed_tests PRIVATE ${HDF5_INCLUDE_DIRS})
+  target_link_libraries(pilebed_tests PRIVATE ${HDF5_C_LIBRARIES})
   target_compile_definitions(pilebed_tests PRIVATE
     PILEBED_SOURCE_DIR="${CMAKE_SOURCE_DIR}" PILEBED_BINARY_DIR="${CMAKE_BINARY_DIR}")
   include(GoogleTest)
