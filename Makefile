@@ -1,6 +1,7 @@
 # pilebed — top-level commands. See README.md.
 #   make run    dependencies, build, the demo pipeline
 #   make test   dependencies, build, the test suite
+#   make test-kill  every stage SIGKILLed at KILLS (20) random moments and resumed (make test runs a few)
 #   make bench  speed against the LAMMPS baseline on the shared bench bed
 
 SHELL      := /bin/bash
@@ -15,7 +16,7 @@ DEB_PACKAGES := build-essential cmake git pkg-config \
   libsqlite3-dev sqlite3 libxxhash-dev python3 python3-matplotlib python3-h5py python3-numpy \
   r-cran-shapes python3-rdata
 
-.PHONY: all deps build test bench run paper clean
+.PHONY: all deps build test test-kill bench run paper clean
 all: build
 
 deps:
@@ -38,6 +39,12 @@ build: deps $(BUILD)/CMakeCache.txt
 # test starve the others (results do not depend on it; speed does).
 test: build
 	cd $(BUILD) && OMP_WAIT_POLICY=passive ctest --output-on-failure -j $(JOBS)
+
+# The stage kill test in full (tests/test_stage_kill.cpp): each stage killed at KILLS random moments at
+# least, resumed each time, ending in the bits of an uninterrupted run; `make test` runs a few kills.
+KILLS ?= 20
+test-kill: build
+	OMP_WAIT_POLICY=passive PILEBED_KILLS=$(KILLS) $(BUILD)/pilebed_tests --gtest_filter='StageKill.*'
 
 bench: build
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --compare-lammps
