@@ -177,9 +177,10 @@ Contents contents(const fs::path& p) {
 }
 
 // The same state: every item of `a` in `b` and back, with the same type, shape and bytes, but the
-// provenance that names the moment and the thread count of the writing process.
+// provenance that names the moment and the thread count of the writing process (and the root's content
+// digest, which covers them).
 ::testing::AssertionResult same_contents(const fs::path& a, const fs::path& b) {
-  static const char* kSkip[] = {"/@created", "/@threads"};
+  static const char* kSkip[] = {"/@created", "/@threads", "/@xxh64"};
   const Contents ca = contents(a), cb = contents(b);
   if (!ca.error.empty() || !cb.error.empty())
     return ::testing::AssertionFailure() << a << ": " << ca.error << " " << b << ": " << cb.error;
