@@ -7,9 +7,11 @@
 // World checkpoint. The index row is written here through core/io/index.hpp instead.
 #include <omp.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <exception>
 #include <filesystem>
 #include <iostream>
@@ -228,7 +230,12 @@ int run(const Options& cli) {
     log(buf);
 
     set.provenance = make_provenance("fit", "", "", fopt.seed);
-    write_shapes(cli.out, set);
+    // With an index, the file appears under its name only once the run is ok there (as a simulation
+    // stage's output does): a fit killed in between leaves no shapes file that make would not redo.
+    const std::filesystem::path out_path(cli.out);
+    const std::string staged =
+        index ? (out_path.parent_path() / ("." + out_path.filename().string() + ".finishing")).string() : cli.out;
+    write_shapes(staged, set);
     const double wall = now_s() - t0;
 
     if (index) {
@@ -248,11 +255,13 @@ int run(const Options& cli) {
                                   {"fit_time", fit_s, "s"},
                                   {"wall_time", wall, "s"}});
       RunFinish fin;
-      fin.output_digest = digest_file(cli.out);
+      fin.output_digest = digest_file(staged);
       fin.output_path = cli.out;
       fin.wall_time_s = wall;
       index->finish_run(run_id, RunStatus::ok, fin);
       tx.commit();
+      if (std::rename(staged.c_str(), cli.out.c_str()) != 0)
+        throw Error(cli.out + ": cannot rename the finished file into place: " + std::strerror(errno));
     }
     std::snprintf(buf, sizeof buf, "done: %zu grains in %.1f s -> %s", set.fits.size(), wall, cli.out.c_str());
     log(buf);
