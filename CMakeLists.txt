@@ -16,6 +16,13 @@ add_compile_options(-ffp-contract=off -fno-fast-math -Wall -Wextra)
 if(PILEBED_NATIVE)
   add_compile_options(-march=native)
 endif()
+# AddressSanitizer and UndefinedBehaviorSanitizer (make test-sanitize, in its own build folder): every
+# undefined behaviour stops the program, like a memory error, instead of being reported and passed over.
+option(PILEBED_SANITIZE "Build with -fsanitize=address,undefined (slower; for make test-sanitize)" OFF)
+if(PILEBED_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 
 find_package(OpenMP REQUIRED COMPONENTS CXX)
