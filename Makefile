@@ -1,10 +1,12 @@
 # pilebed — top-level commands. See README.md.
 #   make run    dependencies, build, the demo pipeline
 #   make test   dependencies, build, the test suite
+#   make test-sanitize  the test suite built with AddressSanitizer and UndefinedBehaviorSanitizer
 #   make bench  speed against the LAMMPS baseline on the shared bench bed
 
 SHELL      := /bin/bash
 BUILD      ?= build
+SAN_BUILD  ?= build-sanitize
 JOBS       ?= $(shell nproc 2>/dev/null || echo 2)
 BENCH_BED  ?= $(firstword $(wildcard ../shared/bench/bed47k.csv) bench/bed47k.csv)
 BENCH_STEPS ?= 2000
@@ -15,7 +17,7 @@ DEB_PACKAGES := build-essential cmake git pkg-config \
   libsqlite3-dev sqlite3 libxxhash-dev python3 python3-matplotlib python3-h5py python3-numpy \
   r-cran-shapes python3-rdata
 
-.PHONY: all deps build test bench run paper clean
+.PHONY: all deps build test test-sanitize bench run paper clean
 all: build
 
 deps:
@@ -39,6 +41,21 @@ build: deps $(BUILD)/CMakeCache.txt
 test: build
 	cd $(BUILD) && OMP_WAIT_POLICY=passive ctest --output-on-failure -j $(JOBS)
 
+# The suite again, built with AddressSanitizer and UndefinedBehaviorSanitizer in its own folder: the
+# tests run the stage binaries of the folder they were built in, so the tiny workflow runs sanitized
+# stages too. Any finding (memory error, leak, undefined behaviour) stops its process with an error and
+# fails its test. Not part of `make test`: it takes much longer (README.md).
+SAN_ENV := ASAN_OPTIONS=halt_on_error=1:abort_on_error=1:detect_leaks=1 \
+  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+
+$(SAN_BUILD)/CMakeCache.txt:
+	cmake -S . -B $(SAN_BUILD) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DPILEBED_SANITIZE=ON
+
+# The build runs the test binary too (test discovery), so it gets the same options.
+test-sanitize: deps $(SAN_BUILD)/CMakeCache.txt
+	$(SAN_ENV) cmake --build $(SAN_BUILD) -j $(JOBS)
+	cd $(SAN_BUILD) && $(SAN_ENV) OMP_WAIT_POLICY=passive ctest --output-on-failure -j $(JOBS)
+
 bench: build
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --compare-lammps
 
@@ -52,4 +69,4 @@ paper: build
 	$(MAKE) -f workflows/pipeline.mk SCALE=paper BUILD=$(BUILD)
 
 clean:
-	rm -rf $(BUILD)
+	rm -rf $(BUILD) $(SAN_BUILD)
