@@ -913,8 +913,11 @@ TEST(PileElements, InstallationResumedFromARollingCheckpointIsBitIdentical) {
   EXPECT_EQ(sa.series.at("p0_total_avg"), sc.series.at("p0_total_avg"));
   EXPECT_EQ(sa.series.at("p0_plug_length"), sc.series.at("p0_plug_length"));
   EXPECT_EQ(sa.series.at("drive_acc"), sc.series.at("drive_acc"));
-  for (const auto& [name, v] : sa.series)
-    if (name.rfind("ledger_", 0) != 0) EXPECT_EQ(v, sc.series.at(name)) << name;
+  for (const auto& [name, v] : sa.series) {
+    if (name.rfind("ledger_", 0) != 0) {
+      EXPECT_EQ(v, sc.series.at(name)) << name;
+    }
+  }
   ASSERT_EQ(a.n_bodies(), c.n_bodies());
   for (std::size_t id = 0; id < a.n_bodies(); ++id) {  // by stable id: a resumed world has its own slot order
     EXPECT_EQ(a.bx[a.body_slot[id]], c.bx[c.body_slot[id]]) << id;

@@ -17,8 +17,12 @@ struct Grid {
   int nx = 1, ny = 1;
   std::vector<std::int32_t> start;  // nx*ny + 1
   std::vector<std::int32_t> items;  // element slots, grouped by cell, ascending within a cell
-  int cx(double x) const { return std::clamp(static_cast<int>(std::floor((x - x0) / h)), 0, nx - 1); }
-  int cy(double y) const { return std::clamp(static_cast<int>(std::floor((y - y0) / h)), 0, ny - 1); }
+  int cx(double x) const { return cell(std::floor((x - x0) / h), nx); }
+  int cy(double y) const { return cell(std::floor((y - y0) / h), ny); }
+  // Clamped in double before the conversion: a stray element beyond INT_MAX cells (or a NaN, which
+  // lands in cell 0 and is caught by the guards) must not meet an undefined float-to-int cast. The
+  // same cell as clamping after the cast for every index in range.
+  static int cell(double c, int n) { return c >= n - 1 ? n - 1 : c > 0 ? static_cast<int>(c) : 0; }
 };
 
 // Bins elements at the given positions (xs, ys). Cell size: the largest
