@@ -621,7 +621,7 @@ TEST(StageKill, EveryStageSigkilledAndResumedGivesTheUninterruptedBits) {
     const fs::path base = scratch() / s.stage;
     // Trials until every kind of kill has happened (a planned kill misses when the run ends first, which
     // on a shared machine can happen): first one that switches between one and two threads at every
-    // resume, then one killed the moment its output appears, then random kills.
+    // resume, then one killed the moment its output appears, then random kills, until one run resumed.
     for (int trial = 0; trial < 8 + want; ++trial) {
       bool alternate = false;
       std::vector<Plan> plans;
@@ -631,6 +631,8 @@ TEST(StageKill, EveryStageSigkilledAndResumedGivesTheUninterruptedBits) {
       } else if (t.at_output < 1) plans = {Plan::at_output};
       else if (t.during_write < 1) plans = {Plan::during_write, Plan::random, Plan::random, Plan::random};
       else if (t.random < want) plans = {Plan::random, Plan::random, Plan::random, Plan::random};
+      // On a loaded machine every kill can land before the first rolling checkpoint: more trials then.
+      else if (t.resumed < 1) plans = {Plan::random, Plan::random, Plan::random, Plan::random};
       else break;
       run_trial(s, ref, ref_dir, base / ("trial" + std::to_string(trial)), plans, alternate, rng, t, trial);
       if (HasFatalFailure()) return;
