@@ -385,12 +385,7 @@ Provenance check_header(const h5::File& f, const std::string& path, h5::Seal sea
     throw InputError(path, "file seal", "the seal pilebed writes in the first 4 KiB of every checkpoint",
                      "none: the file was not written by pilebed, or its first bytes were overwritten");
   // The root attributes (and the names of its members) are checked before any of them is used.
-  if (!f.has_attr(h5::kDigestAttr))
-    throw InputError(path, f.where(h5::kDigestAttr), "the digest of the root attributes", "none there");
-  const std::string stored = f.read_attr_string(h5::kDigestAttr), got = f.content_digest();
-  if (got != stored)
-    throw InputError(path, "/", "root attributes with the digest stored beside them (" + stored + ")",
-                     "attributes with digest " + got + ": the file is damaged");
+  h5::verify_object(f);
   p.stage = f.read_attr_string("stage");
   p.program_version = f.read_attr_string("program_version");
   p.git_revision = f.read_attr_string("git_revision");

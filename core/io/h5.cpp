@@ -697,17 +697,17 @@ void seal_tree(const Group& g) {
   walk_tree(g, 0, [](const Object& o) { o.write_attr(kDigestAttr, o.content_digest()); });
 }
 
-void verify_tree(const Group& g) {
-  walk_tree(g, 0, [](const Object& o) {
-    if (!o.has_attr(kDigestAttr))
-      throw InputError(o.file(), o.where(kDigestAttr), "the content digest of " + o.path(), "none there");
-    const std::string stored = o.read_attr_string(kDigestAttr);
-    const std::string got = o.content_digest();
-    if (got != stored)
-      throw InputError(o.file(), o.path(), "content with the digest stored beside it (" + stored + ")",
-                       "content with digest " + got + ": the file is damaged");
-  });
+void verify_object(const Object& o) {
+  if (!o.has_attr(kDigestAttr))
+    throw InputError(o.file(), o.where(kDigestAttr), "the content digest of " + o.path(), "none there");
+  const std::string stored = o.read_attr_string(kDigestAttr);
+  const std::string got = o.content_digest();
+  if (got != stored)
+    throw InputError(o.file(), o.path(), "content with the digest stored beside it (" + stored + ")",
+                     "content with digest " + got + ": the file is damaged");
 }
+
+void verify_tree(const Group& g) { walk_tree(g, 0, verify_object); }
 
 // ---- File ---------------------------------------------------------------------------------------------
 
@@ -933,8 +933,8 @@ std::string locate_damage(const std::string& path, const std::string& root) {
     std::string found;
     try {
       const File f = File::open_read(path);
-      if (f.has_attr(kDigestAttr) && f.read_attr_string(kDigestAttr) != f.content_digest()) found = "/";
-      if (found.empty()) verify_tree(root == "/" ? static_cast<const Group&>(f) : f.open_group(root.substr(1)));
+      if (root != "/") verify_object(f);  // the root's own attributes first
+      verify_tree(root == "/" ? static_cast<const Group&>(f) : f.open_group(root.substr(1)));
     } catch (const InputError& e) {
       found = e.field();
     } catch (...) {

@@ -186,6 +186,9 @@ inline constexpr const char* kDigestAttr = "xxh64";
 // Gives every object of the tree under g (g included) its content digest as attribute kDigestAttr.
 void seal_tree(const Group& g);
 
+// Checks one object against its kDigestAttr: InputError naming it if it has none or its content differs.
+void verify_object(const Object& o);
+
 // Checks every object of the tree against its kDigestAttr, g first, then each member in name order
 // (groups depth first): InputError naming the first object that has none or whose content differs.
 void verify_tree(const Group& g);
