@@ -23,6 +23,7 @@
 #include "core/io/h5.hpp"
 #include "core/io/index.hpp"
 #include "core/phases/run_loop.hpp"
+#include "files.hpp"
 #include "scenes.hpp"
 
 #ifndef PILEBED_BINARY_DIR
@@ -34,26 +35,6 @@ using namespace pilebed;
 using namespace pilebed::testing;
 
 namespace {
-
-struct TempDir {
-  fs::path p;
-  TempDir() {
-    p = fs::temp_directory_path() / ("pilebed-faults-" + std::to_string(::getpid()));
-    fs::create_directories(p);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(p, ec);
-  }
-  std::string operator/(const std::string& n) const { return (p / n).string(); }
-};
-
-std::string slurp(const std::string& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 // Files in a folder whose name holds ".tmp." (what an unfinished atomic write leaves).
 int temporaries(const fs::path& dir) {
@@ -111,24 +92,13 @@ RunOptions options(std::int64_t total, const std::string& rolling) {
 
 Provenance prov() { return make_provenance("install", "scene:faults", "xxh64:0000000000000001", 5); }
 
-// The module's content digests: equal for two files of the same state.
-std::map<std::string, std::string> module_digests(const std::string& path) {
-  const h5::File f = h5::File::open_read(path);
-  std::map<std::string, std::string> out;
-  const std::string tail = std::string("@") + h5::kDigestAttr;
-  for (const std::string& p : f.list_contents())
-    if (p.rfind("/pilebed", 0) == 0 && p.size() > tail.size() && p.compare(p.size() - tail.size(), tail.size(), tail) == 0)
-      out[p] = f.open(p.substr(1, p.size() - tail.size() - 1)).read_attr_string(h5::kDigestAttr);
-  return out;
-}
-
 struct Crash {};
 
 }  // namespace
 
 TEST(Faults, RollingCheckpointWriteFailsHalfWayThenResumeGivesTheSameBits) {
   const OneThread one;
-  TempDir dir;
+  TempDir dir("pilebed-faults-");
   const std::int64_t n = 900;
 
   // The uninterrupted run.
@@ -193,14 +163,14 @@ TEST(Faults, RollingCheckpointWriteFailsHalfWayThenResumeGivesTheSameBits) {
   const RunResult r = resume_or_start(w, st, prov(), options(n, roll), true);
   EXPECT_TRUE(r.resumed);
   write_checkpoint(out, w, prov(), st);
-  EXPECT_EQ(module_digests(out), module_digests(dir / "ref.h5"));
-  EXPECT_GT(module_digests(out).size(), 50u);
+  EXPECT_EQ(content_digests(out, "/pilebed"), content_digests(dir / "ref.h5", "/pilebed"));
+  EXPECT_GT(content_digests(out, "/pilebed").size(), 50u);
 }
 
 TEST(Faults, AStageWhoseOutputWriteFailsExitsWithAnIoErrorAndWritesNothing) {
   const std::string bin = std::string(PILEBED_BINARY_DIR) + "/pilebed-fit";
   if (!fs::exists(bin)) GTEST_SKIP() << "pilebed-fit is not built";
-  TempDir dir;
+  TempDir dir("pilebed-faults-");
   const std::string out = dir / "shapes.h5", log = dir / "fit.txt";
   // The log is written before the output; a 16 KiB limit lets it through and stops the shapes file.
   const std::string cmd = "trap '' XFSZ; ulimit -f 16; exec '" + bin + "' --generate 40 --threads 1 --out '" + out +
@@ -242,7 +212,7 @@ std::int64_t a_run(Index& ix) {
 }  // namespace
 
 TEST(Faults, AFailedIndexWriteLeavesItConsistentWithoutAHalfRow) {
-  TempDir dir;
+  TempDir dir("pilebed-faults-");
   const std::string path = dir / "index.sqlite";
   Index ix(path);
   const std::int64_t run = a_run(ix);

@@ -30,6 +30,7 @@
 #include "core/model/outline.hpp"
 #include "core/model/scene.hpp"
 #include "core/model/shape_fit.hpp"
+#include "files.hpp"
 #include "scenes.hpp"
 
 #ifndef PILEBED_SOURCE_DIR
@@ -82,26 +83,6 @@ struct Watch {
     for (int s : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGALRM}) std::signal(s, SIG_DFL);
   }
 };
-
-struct TempDir {
-  fs::path p;
-  TempDir() {
-    p = fs::temp_directory_path() / ("pilebed-fuzz-" + std::to_string(::getpid()));
-    fs::create_directories(p);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(p, ec);
-  }
-  std::string operator/(const std::string& n) const { return (p / n).string(); }
-};
-
-std::string slurp(const std::string& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 void spill(const std::string& p, const std::string& bytes) {
   std::ofstream(p, std::ios::binary | std::ios::trunc).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
@@ -335,7 +316,7 @@ TEST(Fuzz, SceneFilesEndInATypedErrorOrAValidScene) {
   ASSERT_GT(names.size(), 30u);
   for (const json& b : bases) ASSERT_TRUE(round_trips(scene_from_json(b, "base"))) << b.dump();
 
-  TempDir tmp;
+  TempDir tmp("pilebed-fuzz-");
   std::mt19937_64 rng(seed());
   const long n = 10000L * scale();
   Tally t;
@@ -400,21 +381,6 @@ TEST(Fuzz, SetOverridesEndInATypedErrorOrAValidScene) {
 // ---- files --------------------------------------------------------------------------------------------
 
 namespace {
-
-// Every content digest under `root` of a file, by path: what two files with the same state share.
-std::map<std::string, std::string> digests(const std::string& path, const std::string& root) {
-  const h5::File f = h5::File::open_read(path);
-  std::map<std::string, std::string> out;
-  const std::string tail = std::string("@") + h5::kDigestAttr;
-  for (const std::string& p : f.list_contents()) {
-    if (p.rfind(root, 0) != 0 || p.size() < tail.size() || p.compare(p.size() - tail.size(), tail.size(), tail) != 0)
-      continue;
-    const std::string obj = p.substr(0, p.size() - tail.size());
-    const h5::Object o = obj == "/" ? static_cast<const h5::Object&>(f) : f.open(obj.substr(1));
-    out[obj] = o.read_attr_string(h5::kDigestAttr);
-  }
-  return out;
-}
 
 // Mutations of a valid HDF5 file; each returns what it did. `structural` ones go through the HDF5
 // API (and may give the file fresh digests: an intact file with wrong content).
@@ -532,7 +498,7 @@ World fuzz_world() {
 
 TEST(Fuzz, DamagedCheckpointsAreRefusedOrReadAsTheGoodState) {
   const Watch watch(900);
-  TempDir tmp;
+  TempDir tmp("pilebed-fuzz-");
   const std::string good = tmp / "good.h5";
   StageState st;
   st.meta = {{"case", "fuzz"}, {"piles", {0}}};
@@ -540,7 +506,7 @@ TEST(Fuzz, DamagedCheckpointsAreRefusedOrReadAsTheGoodState) {
   st.series["depth"] = {0.1, 0.2, 0.3};
   write_checkpoint(good, fuzz_world(), make_provenance("install", "scene:fuzz", "xxh64:00000000000000ff", 3), st);
   const std::string bytes = slurp(good);
-  const auto good_digests = digests(good, "/pilebed");
+  const auto good_digests = content_digests(good, "/pilebed");
   ASSERT_GT(good_digests.size(), 60u);
   // The module's objects, and every fourth of the views (which a restart does not read).
   std::vector<std::string> objects;
@@ -565,7 +531,7 @@ TEST(Fuzz, DamagedCheckpointsAreRefusedOrReadAsTheGoodState) {
       // Accepted: the state must be the good one (a harmless change: a view, unused padding), unless
       // the file was changed on purpose and given fresh digests.
       write_checkpoint(again, c.world, c.provenance, c.state);
-      return what.find("fresh digests") != std::string::npos || digests(again, "/pilebed") == good_digests;
+      return what.find("fresh digests") != std::string::npos || content_digests(again, "/pilebed") == good_digests;
     });
   }
   report(t, "checkpoints", n);
@@ -574,7 +540,7 @@ TEST(Fuzz, DamagedCheckpointsAreRefusedOrReadAsTheGoodState) {
 
 TEST(Fuzz, DamagedShapesFilesAreRefusedOrReadAsTheGoodSet) {
   const Watch watch(900);
-  TempDir tmp;
+  TempDir tmp("pilebed-fuzz-");
   ShapeSet s;
   OutlineGenSpec g;
   g.count = 4;
@@ -595,7 +561,7 @@ TEST(Fuzz, DamagedShapesFilesAreRefusedOrReadAsTheGoodSet) {
   const std::string good = tmp / "good.h5";
   write_shapes(good, s);
   const std::string bytes = slurp(good);
-  const auto good_digests = digests(good, "/");
+  const auto good_digests = content_digests(good, "/");
   ASSERT_GT(good_digests.size(), 20u);
   const std::vector<std::string> objects = objects_of(good);
   auto reseal = [](const h5::File& f) { h5::seal_tree(f); };
@@ -612,7 +578,7 @@ TEST(Fuzz, DamagedShapesFilesAreRefusedOrReadAsTheGoodSet) {
       ShapeSet r = read_shapes(p);
       read_shape_templates(p);
       write_shapes(again, r);
-      return what.find("fresh digests") != std::string::npos || digests(again, "/") == good_digests;
+      return what.find("fresh digests") != std::string::npos || content_digests(again, "/") == good_digests;
     });
   }
   report(t, "shapes files", n);
