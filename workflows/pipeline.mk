@@ -32,7 +32,7 @@ SEED    ?=
 OUTLINES ?= sand
 R       := $(RUNS)/$(SCALE)$(if $(SEED),/seed$(SEED))
 SCENE   := workflows/scales/$(SCALE).json
-INDEX   := $(R)/index.sqlite
+INDEX   ?= $(R)/index.sqlite
 B       := $(BUILD)
 
 COMMON := --scene $(SCENE) --index $(INDEX) --scale $(SCALE) --threads $(THREADS_ARG) --checkpoint-every-s $(CKPT_S) \

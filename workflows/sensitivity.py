@@ -27,6 +27,9 @@ import time
 
 import h5py
 
+# case: (pile layout, frozen plug while curing), as workflows/pipeline.mk runs them.
+CASES = {"single_open": ("single", False), "three_open": ("three", False), "three_closed": ("three", True)}
+
 
 def run(cmd, log):
     t0 = time.monotonic()
@@ -83,8 +86,13 @@ def main():
     ap.add_argument("--build", default="build")
     ap.add_argument("--runs", default="runs")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--cases", nargs="+", default=["single_open"], choices=list(CASES),
+                    help="cases per variant (default: the single open pile); the row's cases give group ratios "
+                         "(centre pile's R_p + R_s over the single pile's of the same variant and bed: list single_open first)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
+    if any(c != "single_open" for c in a.cases) and a.cases[0] != "single_open":
+        ap.error("--cases: single_open must come first when the row's cases are asked for (the ratio's denominator)")
     scene = f"workflows/scales/{a.scale}.json"
     b = a.build
     bed_sets = {n: [x for x in s.split(";") if x] for n, s in a.bed_set}
@@ -114,61 +122,88 @@ def main():
             d = f"{bed_dir}/sens/{name}"
             os.makedirs(d, exist_ok=True)
             index = f"{d}/index.sqlite"
-            sets_cli = []
-            for x in ["pile.layout=single", f"seed={seed}"] + extra + ov:
-                sets_cli += ["--set", x]
-            common = ["--scene", scene, "--index", index, "--scale", a.scale, "--case", "single_open",
-                      "--threads", str(a.threads), "--resume"] + sets_cli
             timing = f"{d}/timing.json"
             wall = json.load(open(timing)) if os.path.exists(timing) else {}
-            if not os.path.exists(f"{d}/loaded.h5"):
-                wall["install"] = run([f"{b}/pilebed-install", "--in", bed, "--out", f"{d}/installed.h5"] + common, log)
-                wall["cure"] = run([f"{b}/pilebed-cure", "--in", f"{d}/installed.h5", "--out", f"{d}/cured.h5"] + common, log)
-                wall["load"] = run([f"{b}/pilebed-load", "--in", f"{d}/cured.h5", "--out", f"{d}/loaded.h5"] + common, log)
-                json.dump(wall, open(timing, "w"))
-            lm = meta(f"{d}/loaded.h5")
-            im = meta(f"{d}/installed.h5")
-            pile = lm["load"]["summary"]["piles"][0]["at_0.1D"]
-            plug = im["install"]["plug"][0]
-            mt = metrics(index, "load")
-            ch = lm["piles"]["chamber"]
-            sv = overburden(f"{d}/cured.h5", lm["load"]["tip_y_start"], ch["right"] - ch["left"])
-            D = lm["piles"]["diameter"]
-            rows.append({
-                "variant": name, "seed": seed, "R_p": pile["R_p"], "R_s": pile["R_s"], "R_t": pile["R_t"],
-                "R_p_over_R_t": pile["R_p"] / pile["R_t"] if pile["R_t"] else float("nan"),
-                "R_p_cap_over_R_t": pile["R_p_cap"] / pile["R_t"] if pile["R_t"] else float("nan"),
-                "R_p_over_R_ps": pile["R_p"] / pile["R_ps"] if pile["R_ps"] else float("nan"),
-                "ring_share": pile["ring_share"], "ifr_last_D": plug["ifr_last_D"], "plug_mode": plug["mode"],
-                "plr": plug["plr"], "D_over_d50": mt.get("D_over_d50", float("nan")),
-                "sigma_v": sv, "N_q": (pile["R_p"] + pile["R_s"]) / (D * sv),
-                "wall_s": sum(wall.values()), "overrides": ";".join(extra + ov),
-            })
-            print(f"{name} seed {seed}: R_p/R_t {rows[-1]['R_p_over_R_t']:.3f}, R_t {1e-3 * pile['R_t']:.0f} kN/m, "
-                  f"ring {pile['ring_share']:.3f}, IFR {plug['ifr_last_D']:.2f} ({plug['mode']})", flush=True)
+            single = None
+            for case in a.cases:
+                layout, frozen_plug = CASES[case]
+
+                def args(stage_case, frozen):
+                    out = ["--scene", scene, "--index", index, "--scale", a.scale, "--case", stage_case,
+                           "--threads", str(a.threads), "--resume"]
+                    for x in [f"pile.layout={layout}", f"seed={seed}"] + extra + ov + (["cure.plug=frozen"] if frozen else []):
+                        out += ["--set", x]
+                    return out
+                # The single pile keeps the variant folder itself (older studies resume there); the row's
+                # installation is shared by its open and closed cases, as in workflows/pipeline.mk.
+                ci = d if case == "single_open" else f"{d}/three"
+                cc = d if case == "single_open" else f"{d}/{case}"
+                os.makedirs(ci, exist_ok=True)
+                os.makedirs(cc, exist_ok=True)
+                if not os.path.exists(f"{cc}/loaded.h5"):
+                    inst_sets = args("single_open" if case == "single_open" else "three_open", False)
+                    common = args(case, frozen_plug)
+                    key = "install" if case == "single_open" else "three/install"
+                    if not os.path.exists(f"{ci}/installed.h5"):
+                        wall[key] = run([f"{b}/pilebed-install", "--in", bed, "--out", f"{ci}/installed.h5"] + inst_sets, log)
+                    wall[f"{case}/cure"] = run([f"{b}/pilebed-cure", "--in", f"{ci}/installed.h5", "--out", f"{cc}/cured.h5"] + common, log)
+                    wall[f"{case}/load"] = run([f"{b}/pilebed-load", "--in", f"{cc}/cured.h5", "--out", f"{cc}/loaded.h5"] + common, log)
+                    json.dump(wall, open(timing, "w"))
+                lm = meta(f"{cc}/loaded.h5")
+                im = meta(f"{ci}/installed.h5")
+                piles = lm["load"]["summary"]["piles"]
+                k = next(i for i, p in enumerate(piles) if p.get("role") in ("single", "centre"))
+                pile = piles[k]["at_0.1D"]
+                plug = im["install"]["plug"][k]
+                mt = metrics(index, "load")
+                ch = lm["piles"]["chamber"]
+                sv = overburden(f"{cc}/cured.h5", lm["load"]["tip_y_start"], ch["right"] - ch["left"])
+                D = lm["piles"]["diameter"]
+                R_ps = pile["R_p"] + pile["R_s"]
+                if case == "single_open":
+                    single = R_ps
+                stage_wall = sum(v for key, v in wall.items()
+                                 if key.startswith(f"{case}/") or key == ("install" if case == "single_open" else "three/install")
+                                 or (case == "single_open" and key in ("cure", "load")))
+                rows.append({
+                    "variant": name, "case": case, "seed": seed, "R_p": pile["R_p"], "R_s": pile["R_s"], "R_t": pile["R_t"],
+                    "R_p_over_R_t": pile["R_p"] / pile["R_t"] if pile["R_t"] else float("nan"),
+                    "R_p_cap_over_R_t": pile["R_p_cap"] / pile["R_t"] if pile["R_t"] else float("nan"),
+                    "R_p_over_R_ps": pile["R_p"] / R_ps if R_ps else float("nan"),
+                    "group_ratio": R_ps / single if single else float("nan"),
+                    "ring_share": pile["ring_share"], "ifr_last_D": plug["ifr_last_D"], "plug_mode": plug["mode"],
+                    "plr": plug["plr"], "D_over_d50": mt.get("D_over_d50", float("nan")),
+                    "sigma_v": sv, "N_q": R_ps / (D * sv),
+                    "wall_s": stage_wall, "overrides": ";".join(extra + ov),
+                })
+                print(f"{name} {case} seed {seed}: R_p/R_t {rows[-1]['R_p_over_R_t']:.3f}, R_t {1e-3 * pile['R_t']:.0f} kN/m, "
+                      f"ratio {rows[-1]['group_ratio']:.3f}, ring {pile['ring_share']:.3f}, IFR {plug['ifr_last_D']:.2f} "
+                      f"({plug['mode']})", flush=True)
     with open(f"{a.out}/sensitivity.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
         w.writeheader()
         w.writerows(rows)
     cols = [("R_p", 1e-3, "%.0f"), ("R_s", 1e-3, "%.0f"), ("R_t", 1e-3, "%.0f"), ("R_p_over_R_ps", 1, "%.2f"),
+            ("group_ratio", 1, "%.2f"),
             ("R_p_over_R_t", 1, "%.2f"),
             ("R_p_cap_over_R_t", 1, "%.2f"), ("ring_share", 1, "%.2f"), ("ifr_last_D", 1, "%.2f"),
             ("D_over_d50", 1, "%.1f"), ("sigma_v", 1e-3, "%.0f"), ("N_q", 1, "%.1f"), ("wall_s", 1, "%.0f")]
-    lines = [f"Single open pile, {a.scale} scale, mean ± sample standard deviation over the beds (seeds "
-             f"{', '.join(map(str, a.seeds))}); forces kN/m at settlement 0.1 D; R_t = R_p + R_s + R_fe (eq. 6), R_p_over_R_ps = R_p / (R_p + R_s) as the study's Table 2 sums it (0.90 there, 85–90% in the text); IFR over the last diameter of driving; "
+    lines = [f"Cases {', '.join(a.cases)}, reported pile (single or centre of the row), {a.scale} scale, mean ± sample standard deviation over the beds (seeds "
+             f"{', '.join(map(str, a.seeds))}); forces kN/m at settlement 0.1 D; R_t = R_p + R_s + R_fe (eq. 6), R_p_over_R_ps = R_p / (R_p + R_s) as the study's Table 2 sums it (0.90 there, 85–90% in the text); group_ratio = (R_p + R_s) over the single pile's of the same variant and bed (study: open 0.81, closed 0.68); IFR over the last diameter of driving; "
              "wall time of install + cure + load in seconds; sigma_v (kPa) is the weight of the free soil above the tip level "
              "per chamber width, N_q = (R_p + R_s) / (D sigma_v) the bearing factor the run realised (the study: "
              "28,412 kN/m / (1 m · 378 kPa) = 75, with 5 m at 68 kN/m³ over 2 m at 19 kN/m³).", "",
-             "| variant | beds | " + " | ".join(c for c, _, _ in cols) + " | plug modes | overrides |",
-             "|---|---|" + "---|" * len(cols) + "---|---|"]
+             "| variant | case | beds | " + " | ".join(c for c, _, _ in cols) + " | plug modes | overrides |",
+             "|---|---|---|" + "---|" * len(cols) + "---|---|"]
     for name, _ in a.variant:
-        rs = [r for r in rows if r["variant"] == name]
-        cells = []
-        for c, sc, fm in cols:
-            m, s = stats([r[c] for r in rs])
-            cells.append((fm % (sc * m)) + " ± " + (fm % (sc * s)))
-        modes = ", ".join(r["plug_mode"] for r in rs)
-        lines.append(f"| {name} | {len(rs)} | " + " | ".join(cells) + f" | {modes} | `{rs[0]['overrides']}` |")
+        for case in a.cases:
+            rs = [r for r in rows if r["variant"] == name and r["case"] == case]
+            cells = []
+            for c, sc, fm in cols:
+                m, s = stats([r[c] for r in rs])
+                cells.append((fm % (sc * m)) + " ± " + (fm % (sc * s)))
+            modes = ", ".join(r["plug_mode"] for r in rs)
+            lines.append(f"| {name} | {case} | {len(rs)} | " + " | ".join(cells) + f" | {modes} | `{rs[0]['overrides']}` |")
     open(f"{a.out}/sensitivity.md", "w").write("\n".join(lines) + "\n")
     print("\n".join(lines))
 
