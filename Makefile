@@ -4,6 +4,7 @@
 #   make test-kill  every stage SIGKILLed at KILLS (20) random moments and resumed (make test runs a few)
 #   make test-sanitize  the test suite built with AddressSanitizer and UndefinedBehaviorSanitizer
 #   make bench  speed against the LAMMPS baseline on the shared bench bed
+#   make ensemble  N beds (N=5) of one scale (SCALE=demo), the three cases on each, mean and 95% CI
 
 SHELL      := /bin/bash
 BUILD      ?= build
@@ -15,10 +16,10 @@ BENCH_STEPS ?= 2000
 # The one list of system packages the project needs (Debian 12).
 DEB_PACKAGES := build-essential cmake git pkg-config \
   libeigen3-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libgtest-dev \
-  libsqlite3-dev sqlite3 libxxhash-dev python3 python3-matplotlib python3-h5py python3-numpy \
+  libsqlite3-dev sqlite3 libxxhash-dev libboost-dev python3 python3-matplotlib python3-h5py python3-numpy \
   r-cran-shapes python3-rdata
 
-.PHONY: all deps build test test-kill test-sanitize bench run paper clean
+.PHONY: all deps build test test-kill test-sanitize bench run paper ensemble clean
 all: build
 
 deps:
@@ -73,6 +74,29 @@ run: build
 # The study scale (≈23,500 clumps): hours on 2 cores; resumable, branches in parallel with -j2.
 paper: build
 	$(MAKE) -f workflows/pipeline.mk SCALE=paper BUILD=$(BUILD)
+
+# An ensemble: N beds of SCALE from the seeds SEED0 .. SEED0 + N − 1 (each seed keys every random number
+# of its bed, so bed k is the same on any machine and thread count; the seed is recorded in the index),
+# the three cases on each, all in one index; then mean, spread and 95% confidence intervals over the
+# beds (workflows/ensemble.py). The deposition gets every core, the branches two make jobs of the
+# cores over two each (never more threads than cores). Re-running continues: finished beds are not redone, a killed stage
+# resumes from its rolling checkpoint.
+N     ?= 5
+SCALE ?= demo
+SEED0 ?= 1
+ENSEMBLE_RUNS = runs/ensemble
+ENSEMBLE_DIR  = $(ENSEMBLE_RUNS)/$(SCALE)
+ensemble: build
+	@for k in $$(seq $(SEED0) $$(( $(SEED0) + $(N) - 1 ))); do \
+	  echo "ensemble: bed $$k of seeds $(SEED0)..$$(( $(SEED0) + $(N) - 1 )) ($(SCALE))"; \
+	  for target in $(ENSEMBLE_RUNS)/$(SCALE)/seed$$k/bed.h5 loaded; do \
+	    jobs=$$([ $$target = loaded ] && echo 2 || echo 1); \
+	    $(MAKE) --no-print-directory -f workflows/pipeline.mk -j$$jobs SCALE=$(SCALE) SEED=$$k BUILD=$(BUILD) \
+	      RUNS=$(ENSEMBLE_RUNS) INDEX=$(ENSEMBLE_DIR)/index.sqlite $$target || exit $$?; \
+	  done; \
+	done
+	/usr/bin/python3 workflows/ensemble.py --index $(ENSEMBLE_DIR)/index.sqlite --query $(BUILD)/pilebed-query \
+	  --scale $(SCALE) --out $(ENSEMBLE_DIR)/ensemble.md
 
 clean:
 	rm -rf $(BUILD) $(SAN_BUILD)

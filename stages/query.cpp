@@ -8,6 +8,7 @@
 #include <string>
 
 #include "core/base/error.hpp"
+#include "core/io/ensemble.hpp"
 #include "core/io/index.hpp"
 #include "pilebed/version.hpp"
 
@@ -74,8 +75,14 @@ int main(int argc, char** argv) {
   std::int64_t run_id = 0;
   auto* lineage = app.add_subcommand("lineage", "a run and its ancestors, back to the root");
   lineage->add_option("RUN_ID", run_id, "run id")->required();
+  bool ensemble = false;
+  const char* ensemble_help =
+      "over every bed of each scale instead of per bed: mean, sample standard deviation and the 95% confidence "
+      "interval of the mean (Student t over the beds)";
   auto* table2 = app.add_subcommand("table2", "the study's Table 2 per bed: R_p + R_s, R_p, R_s at 0.1 D, ratios");
+  table2->add_flag("--ensemble", ensemble, ensemble_help);
   auto* ratios = app.add_subcommand("ratios", "group-pile ratios per bed: three-pile centre over single pile");
+  ratios->add_flag("--ensemble", ensemble, std::string(ensemble_help) + "; open − closed paired per bed");
   std::string statement;
   auto* sql = app.add_subcommand("sql", "run one read-only SQL statement");
   sql->add_option("STATEMENT", statement, "e.g. \"SELECT * FROM metrics\"")->required();
@@ -111,6 +118,10 @@ int main(int argc, char** argv) {
           std::string(kCaseOrder));
     } else if (*lineage) {
       result = lineage_table(index.lineage(run_id));
+    } else if (*table2 && ensemble) {
+      result = ensemble_table2(index);
+    } else if (*ratios && ensemble) {
+      result = ensemble_ratios(index);
     } else if (*table2) {
       result = index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kCaseOrder) + ", load_run_id");
     } else if (*ratios) {

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -16,6 +17,8 @@
 #include <string>
 
 #include "core/base/error.hpp"
+#include "core/base/stats.hpp"
+#include "core/io/ensemble.hpp"
 
 #ifndef PILEBED_SOURCE_DIR
 #define PILEBED_SOURCE_DIR "."
@@ -347,6 +350,120 @@ TEST_F(IndexTest, Table2AndGroupRatiosCompareWithinOneBed) {
   EXPECT_EQ(cell(g, 1, "three_closed_run_id"), "NULL");
   EXPECT_EQ(cell(g, 1, "three_closed_R_t_ratio"), "NULL");
   EXPECT_EQ(number(g, 1, "three_open_R_t_ratio"), 1.1e7 / 2.2e7);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Ensembles: statistics over beds
+
+// Student's t has closed forms for one and two degrees of freedom (the Cauchy distribution, and
+// t = (2p − 1) / √(2p(1 − p))); four degrees: 2.776445 in every printed table.
+TEST(EnsembleStats, StudentTQuantileMatchesClosedFormsAndTables) {
+  const double pi = std::acos(-1.0);
+  EXPECT_NEAR(student_t_quantile(0.975, 1), std::tan(pi * (0.975 - 0.5)), 1e-9);
+  EXPECT_NEAR(student_t_quantile(0.975, 2), 0.95 / std::sqrt(2 * 0.975 * 0.025), 1e-9);
+  EXPECT_NEAR(student_t_quantile(0.975, 4), 2.776445, 1e-6);
+  EXPECT_NEAR(student_t_quantile(0.975, 1e7), 1.959964, 1e-5);  // the normal limit
+}
+
+TEST(EnsembleStats, SummaryOfKnownSamples) {
+  const std::vector<double> x{1000, 2000, 3000};  // mean 2000, sample sd 1000
+  const Summary s = summarize(x);
+  EXPECT_EQ(s.n, 3u);
+  EXPECT_DOUBLE_EQ(s.mean, 2000);
+  EXPECT_DOUBLE_EQ(s.sd, 1000);
+  const double half = 0.95 / std::sqrt(2 * 0.975 * 0.025) * 1000 / std::sqrt(3.0);  // ≈ 2,484
+  EXPECT_NEAR(s.ci_low, 2000 - half, 1e-6);
+  EXPECT_NEAR(s.ci_high, 2000 + half, 1e-6);
+  const Summary one = summarize(std::vector<double>{5.0});
+  EXPECT_EQ(one.mean, 5.0);
+  EXPECT_TRUE(std::isnan(one.sd) && std::isnan(one.ci_low) && std::isnan(one.ci_high));
+  EXPECT_TRUE(std::isnan(summarize(std::vector<double>{}).mean));
+}
+
+// Three beds of known capacities: the views must pool per case across beds (never across cases or
+// scales), pair open and closed within a bed, and name the seeds of the beds they pooled.
+TEST_F(IndexTest, EnsembleViewsPoolBedsOfOneScale) {
+  Index ix(file());
+  const auto fit = ix.begin_run(run_of(Stage::fit, std::nullopt));
+  const double single_rp[] = {8e6, 9e6, 10e6}, open_rp[] = {6e6, 7.2e6, 7e6}, closed_rp[] = {5e6, 5e6, 6.5e6};
+  for (int k = 0; k < 3; ++k) {
+    RunRecord dep = run_of(Stage::deposit, fit);
+    dep.seed = 11 + k;
+    const auto bed = ix.begin_run(dep);
+    auto branch = [&](const std::string& install_case, const std::string& cure_case) {
+      const auto ins = ix.begin_run(run_of(Stage::install, bed, case_of(install_case)));
+      return ix.begin_run(run_of(Stage::cure, ins, case_of(cure_case)));
+    };
+    // R_s = R_fi + W = 2e6 on every pile, R_fe 1e6 on the single pile only
+    add_load(ix, branch("single_open", "single_open"), "single_open", single_rp[k], 1.5e6, 0.5e6, 1e6, PileRole::single);
+    add_load(ix, branch("three_open", "three_open"), "three_open", open_rp[k], 1.5e6, 0.5e6, 0, PileRole::centre);
+    add_load(ix, branch("three_open", "three_closed"), "three_closed", closed_rp[k], 1.5e6, 0.5e6, 0,
+             PileRole::centre);
+  }
+  // a bed of another scale must stay out of the tiny ensemble
+  const auto other = ix.begin_run(run_of(Stage::deposit, fit));
+  {
+    RunRecord ins = run_of(Stage::install, other, CaseRecord{"single_open", "demo", ""});
+    RunRecord cure = run_of(Stage::cure, ix.begin_run(ins), CaseRecord{"single_open", "demo", ""});
+    const auto cid = ix.begin_run(cure);
+    RunRecord load = run_of(Stage::load, cid, CaseRecord{"single_open", "demo", ""});
+    const auto lid = ix.begin_run(load);
+    Capacity c;
+    c.role = PileRole::single;
+    c.kind = CapacityKind::at_0_1D;
+    c.settlement_m = 0.1;
+    c.r_p = 1e9;
+    ix.add_capacities(lid, {c});
+    ix.finish_run(lid, RunStatus::ok);
+  }
+
+  const Table t = ensemble_table2(ix);
+  auto row = [&](const std::string& scale, const std::string& c, const std::string& q) -> std::size_t {
+    for (std::size_t i = 0; i < t.rows.size(); ++i)
+      if (cell(t, i, "scale") == scale && cell(t, i, "case_name") == c && cell(t, i, "quantity") == q) return i;
+    ADD_FAILURE() << "no row " << scale << " " << c << " " << q;
+    return 0;
+  };
+  const double t2 = 0.95 / std::sqrt(2 * 0.975 * 0.025);  // t_{0.975, 2}
+  // single open, R_t = R_p + R_s: 10, 11, 12 MN/m
+  std::size_t i = row("tiny", "single_open", "R_t");
+  EXPECT_EQ(cell(t, i, "beds"), "3");
+  EXPECT_EQ(cell(t, i, "seeds"), "11,12,13");
+  EXPECT_NEAR(number(t, i, "mean"), 11e6, 1e-3);
+  EXPECT_NEAR(number(t, i, "sd"), 1e6, 1e-3);
+  EXPECT_NEAR(number(t, i, "ci95_high") - number(t, i, "mean"), t2 * 1e6 / std::sqrt(3.0), 1e-3);
+  // the open ratio per bed: 8/10, 9.2/11, 9/12
+  i = row("tiny", "three_open", "R_t_ratio");
+  const double r[] = {8.0 / 10, 9.2 / 11, 9.0 / 12};
+  const double mr = (r[0] + r[1] + r[2]) / 3;
+  EXPECT_NEAR(number(t, i, "mean"), mr, 1e-12);
+  EXPECT_NEAR(number(t, i, "sd"),
+              std::sqrt(((r[0] - mr) * (r[0] - mr) + (r[1] - mr) * (r[1] - mr) + (r[2] - mr) * (r[2] - mr)) / 2), 1e-12);
+  i = row("tiny", "three_closed", "R_p_over_R_t");
+  EXPECT_NEAR(number(t, i, "mean"), (5.0 / 7 + 5.0 / 7 + 6.5 / 8.5) / 3, 1e-12);
+  i = row("demo", "single_open", "R_p");
+  EXPECT_EQ(cell(t, i, "beds"), "1");
+  EXPECT_EQ(number(t, i, "mean"), 1e9);
+  EXPECT_EQ(cell(t, i, "sd"), "NULL");  // one bed: no spread
+
+  const Table g = ensemble_ratios(ix);
+  auto grow = [&](const std::string& q) -> std::size_t {
+    for (std::size_t k = 0; k < g.rows.size(); ++k)
+      if (cell(g, k, "scale") == "tiny" && cell(g, k, "quantity") == q) return k;
+    ADD_FAILURE() << "no ratio row " << q;
+    return 0;
+  };
+  // paired difference open − closed of R_p + R_s: (8 − 7)/10, (9.2 − 7)/11, (9 − 8.5)/12
+  const double d[] = {0.1, 2.2 / 11, 0.5 / 12};
+  const double md = (d[0] + d[1] + d[2]) / 3;
+  const double sd = std::sqrt(((d[0] - md) * (d[0] - md) + (d[1] - md) * (d[1] - md) + (d[2] - md) * (d[2] - md)) / 2);
+  i = grow("open_minus_closed_R_p_plus_R_s_ratio");
+  EXPECT_NEAR(number(g, i, "mean"), md, 1e-12);
+  EXPECT_NEAR(number(g, i, "ci95_low"), md - t2 * sd / std::sqrt(3.0), 1e-12);
+  EXPECT_GT(number(g, i, "ci95_low"), -0.2);
+  // full R_t: the single pile's R_fe (1 MN/m) enters the denominator
+  i = grow("three_open_R_t_ratio");
+  EXPECT_NEAR(number(g, i, "mean"), (8.0 / 11 + 9.2 / 12 + 9.0 / 13) / 3, 1e-12);
 }
 
 // ---------------------------------------------------------------------------------------------------

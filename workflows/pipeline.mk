@@ -54,7 +54,7 @@ INSTALL_CMD  = $(B)/pilebed-install --in $(R)/bed.h5 $(COMMON) --out $@ --resume
 CURE_CMD     = $(B)/pilebed-cure --in $< $(COMMON) --out $@ --resume
 LOAD_CMD     = $(B)/pilebed-load --in $< $(COMMON) --out $@ --resume
 
-.PHONY: all report FORCE
+.PHONY: all report loaded FORCE
 all: report
 report: $(R)/report.md
 
@@ -121,6 +121,8 @@ endef
 $(foreach c,single_open three_open three_closed,$(eval $(call load_rule,$(c))))
 
 LOADED := $(R)/single_open/loaded.h5 $(R)/three_open/loaded.h5 $(R)/three_closed/loaded.h5
+# The three cases loaded, without the per-bed report (what an ensemble of beds in one index needs).
+loaded: $(LOADED)
 
 # The report: Table 2 beside the study's, ratios, energy errors, wall times, figures.
 $(R)/report.md: $(LOADED) workflows/report.py workflows/figures/figures.py
