@@ -348,8 +348,12 @@ TEST(PileMeasure, RolesOfTipCapAndFaces) {
   // The disc on the inner face is soil inside the pipe above the tip.
   EXPECT_EQ(f.n_inside, 1);
   EXPECT_DOUBLE_EQ(f.w, w.bm[w.body_slot[inner]] * 9.81);
-  EXPECT_DOUBLE_EQ(f.r_t, (f.r_p + f.r_s) + f.r_fe);
-  EXPECT_DOUBLE_EQ(f.total, ((f.r_p + f.r_fi) + f.r_fo) + f.r_plug);
+  // The sums against the scene as built: R_t is the tip spring, the weight of the soil inside and the
+  // one outer contact within D of the tip (not the one above it); the total wall force has both outer
+  // contacts and no weight.
+  const double weight = w.bm[w.body_slot[inner]] * 9.81, tip_spring = kKn * ov;
+  EXPECT_NEAR(f.r_t, tip_spring + weight + f.r_fo / 2, 1e-9 * f.r_t);
+  EXPECT_NEAR(f.total, tip_spring + f.r_fo, 1e-9 * f.total);
 }
 
 TEST(PileMeasure, DiscPressedOnATipCapCarriesItsWeight) {
