@@ -226,6 +226,47 @@ TEST(Guards, ExplosiveOverlapIsReportedNotTurnedIntoNaN) {
   for (double v : state_by_id(w)) EXPECT_TRUE(std::isfinite(v));
 }
 
+// The largest overlap of an undamped head-on impact is u·√(m_eff/k) whatever the step: a contact law
+// question, not a time-step one. Below the guard's limit the run follows it; above, the guard stops the
+// run and names both bodies, the sizes and the limit.
+TEST(Guards, ImpactOverlapFollowsItsClosedFormAndTripsTheGuardNamingBothBodies) {
+  const double k = 1e6, r = 0.05, rho = 2000, m = disc_mass(r, rho), meff = m / 2;
+  const double t_contact = M_PI * std::sqrt(meff / k);
+  auto collide = [&](double overlap_over_r, double& largest) {
+    World w = one_material(law(k, 0.5 * k, 0, 0, 0.0), t_contact / 1000);
+    w.params.gy = 0;
+    w.params.guard_every = 1;
+    add_disc(w, 0, 0, r, rho);
+    add_disc(w, 2 * r + 1e-6, 0, r, rho);
+    const double u = overlap_over_r * r / std::sqrt(meff / k);  // relative speed for that largest overlap
+    w.bvx[0] = 0.5 * u;
+    w.bvx[1] = -0.5 * u;
+    prepare(w);
+    largest = 0;
+    for (int i = 0; i < 700; ++i) {  // the peak comes at 500 steps
+      step_once(w);
+      largest = std::max(largest, 2 * r - std::fabs(w.bx[w.body_slot[1]] - w.bx[w.body_slot[0]]));
+    }
+  };
+  double largest = 0;
+  collide(0.3, largest);
+  EXPECT_NEAR(largest / r, 0.3, 2e-3);
+  try {
+    collide(0.8, largest);
+    FAIL() << "expected the overlap guard";
+  } catch (const SimulationError& e) {
+    const std::string msg = e.what();
+    const long long other = e.body() == 0 ? 1 : 0;
+    EXPECT_TRUE(e.body() == 0 || e.body() == 1) << msg;
+    EXPECT_NE(msg.find("explosive overlap"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("of body " + std::to_string(other)), std::string::npos) << msg;
+    EXPECT_NE(msg.find("radius 0.05 m"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("limit 0.5"), std::string::npos) << msg;
+    EXPECT_GT(largest / r, 0.49);  // caught on its way up (the step that crossed 0.5), not after the peak
+    EXPECT_LT(largest / r, 0.8);
+  }
+}
+
 TEST(Guards, NonFiniteStateStopsTheRunNamingTheBody) {
   World w = dense(false);
   w.bvx[w.body_slot[17]] = std::nan("");

@@ -293,10 +293,23 @@ double gather_kick(World& w, bool kick, bool fuse) {
     if (r > worst) { worst = r; wk = static_cast<std::size_t>(k); }
   }
   const Contact& c = w.contacts[wk];
+  // Name what is touching: a second body's element, a pile wall (with the feature it touches), or a plane.
+  std::string partner;
+  if (wk < w.n_cc) {
+    partner = "an element of radius " + fmt_g(w.el[c.b].r) + " m of body " + std::to_string(body_id_of_element(w, c.b));
+  } else if (wk < w.n_cc + w.n_cs) {
+    static const char* feature[] = {"tip", "inner face", "outer face", "wall"};
+    const Segment& sg = w.segs[static_cast<std::size_t>(c.b)];
+    partner = std::string("the ") + feature[static_cast<int>(contact_geometry(w, wk).role)] + " of the wall of body " +
+              std::to_string(sg.body) + " (half thickness " + fmt_g(sg.half_t) + " m)";
+  } else {
+    partner = "plane " + std::to_string(c.b);
+  }
   throw SimulationError(w.step, body_id_of_element(w, c.a),
                         "explosive overlap: " + fmt_g(worst) + " of the smaller radius (limit " +
-                            fmt_g(w.params.max_overlap_ratio) + ") at contact key " +
-                            std::to_string(w.ckey[wk]) + "; reduce dt or the driving speed");
+                            fmt_g(w.params.max_overlap_ratio) + ") between an element of radius " +
+                            fmt_g(w.el[c.a].r) + " m and " + partner + " (contact key " + std::to_string(w.ckey[wk]) +
+                            "); reduce dt or the driving speed");
 }
 
 // A NaN spreads through the contacts within a step: the bodies touching a bad one get a non-finite
