@@ -12,6 +12,7 @@
 #include "core/io/checkpoint.hpp"
 #include "core/base/error.hpp"
 #include "core/base/format.hpp"
+#include "core/base/progress.hpp"
 #include "core/phases/piles.hpp"
 #include "stages/common/stage_cli.hpp"
 
@@ -44,6 +45,8 @@ int main(int argc, char** argv) {
     ro.after_step = ph.after_step;
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
     if (rr.resumed) run.log("resumed at step " + std::to_string(rr.resumed_at));
+    run.log("where the time went: " + describe(rr.times) + "; peak resident memory " + fmt("%.0f", peak_resident_mib()) +
+            " MiB");
     const CureSummary s = end_cure(w, L, st);
 
     for (const PileForces& x : s.final)
@@ -57,7 +60,7 @@ int main(int argc, char** argv) {
             "%; quasi-static check (R_s_direct - R_s - R_p_inside)/(R_s + R_p_inside) = " + fmt("%.3g", 100 * s.quasi_static) +
             "% at the end, " + fmt("%.3g", 100 * s.quasi_static_mean) + "% on the means of the last 10%");
     const PileForces& r = s.final[L.reported];
-    const std::vector<Metric> metrics = {
+    std::vector<Metric> metrics = {
         {"tip_force_rel_change_last10pct", s.tip_rel_change, "-"},
         {"tip_force_rel_range_last10pct", s.tip_rel_range, "-"},
         {"quasi_static_err", s.quasi_static, "-"},
@@ -67,6 +70,7 @@ int main(int argc, char** argv) {
         {"R_s_end", r.r_s, "N/m"},
         {"R_s_direct_end", r.r_s_direct, "N/m"},
     };
+    for (Metric& m : phase_metrics(rr.times)) metrics.push_back(std::move(m));
     run.finish(w, st, rr.end_step - rr.start_step, metrics, {}, {ro.checkpoint_path});
     return kExitOk;
   });

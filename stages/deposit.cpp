@@ -11,6 +11,7 @@
 // Everything that can be refused as input (scene, shapes, time step) is checked before the run log and
 // the index row are opened, so bad input leaves no partial output and an untouched index (SPEC §7).
 #include <CLI/CLI.hpp>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <sstream>
@@ -18,6 +19,9 @@
 #include "core/model/deposit.hpp"
 #include "core/io/shapes_io.hpp"
 #include "core/base/error.hpp"
+#include "core/base/format.hpp"
+#include "core/base/progress.hpp"
+#include "core/phases/run_loop.hpp"
 #include "stages/common/stage_cli.hpp"
 
 using namespace pilebed;
@@ -103,6 +107,7 @@ int main(int argc, char** argv) {
       run.log("--resume: no rolling checkpoint " + rolling + ", starting from the beginning");
     }
 
+    double checkpoint_s = 0;
     DepositHooks hooks;
     hooks.log = [&](const std::string& line) { run.log(line); };
     if (rolling_on) {
@@ -112,13 +117,27 @@ int main(int argc, char** argv) {
         rp.created.clear();
         StageState st;
         st.meta["deposit"] = state;
+        const auto tc = std::chrono::steady_clock::now();
         write_checkpoint(rolling, w, rp, st);
+        checkpoint_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - tc).count();
         run.log("rolling checkpoint after lift " + std::to_string(state.value("lifts_done", 0)) + " -> " + rolling);
       };
     }
 
     BedReport report;
+    const auto t0 = std::chrono::steady_clock::now();
     World w = deposit_bed(run.scene(), templates, run.seed(), &report, hooks, resumed ? &from : nullptr);
+    // Where the time went: the engine's step phases, the rolling checkpoints, the rest (placing grains,
+    // settling checks) as other.
+    PhaseTimes times;
+    times.neighbour = w.times.neighbour;
+    times.forces = w.times.forces;
+    times.integrate = w.times.integrate;
+    times.guards = w.times.guards;
+    times.checkpoint = checkpoint_s;
+    times.total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    run.log("where the time went: " + describe(times) + "; peak resident memory " + fmt("%.0f", peak_resident_mib()) +
+            " MiB");
 
     std::istringstream lines(format_bed_report(report));
     for (std::string line; std::getline(lines, line);) run.log(line);
@@ -127,7 +146,9 @@ int main(int argc, char** argv) {
     st.meta["bed"] = to_json(report);
     st.meta["shapes"] = {{"path", shapes}, {"source", shapes.empty() ? "generator" : "file"},
                          {"templates", templates.size()}};
-    run.finish(w, st, w.step, bed_metrics(report), {}, {rolling});
+    std::vector<Metric> metrics = bed_metrics(report);
+    for (Metric& m : phase_metrics(times)) metrics.push_back(std::move(m));
+    run.finish(w, st, w.step, metrics, {}, {rolling});
     return kExitOk;
   });
 }

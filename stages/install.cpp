@@ -19,6 +19,7 @@
 #include "core/io/checkpoint.hpp"
 #include "core/base/error.hpp"
 #include "core/base/format.hpp"
+#include "core/base/progress.hpp"
 #include "core/model/materials.hpp"
 #include "core/model/deposit.hpp"
 #include "core/phases/piles.hpp"
@@ -77,6 +78,8 @@ int main(int argc, char** argv) {
     ro.after_step = ph.after_step;
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
     if (rr.resumed) run.log("resumed at step " + std::to_string(rr.resumed_at));
+    run.log("where the time went: " + describe(rr.times) + "; peak resident memory " + fmt("%.0f", peak_resident_mib()) +
+            " MiB");
     const std::vector<PileForces> f = end_install(w, L, st);
 
     // The driving record's peak of the reported pile, for the index.
@@ -95,7 +98,7 @@ int main(int argc, char** argv) {
       run.log("at depth: pile " + std::to_string(x.pile) + " R_p " + fmt("%.4g", 1e-3 * x.r_p) + " kN/m, R_fi " +
               fmt("%.4g", 1e-3 * x.r_fi) + ", R_fo " + fmt("%.4g", 1e-3 * x.r_fo) + " (R_fe " + fmt("%.4g", 1e-3 * x.r_fe) +
               "), total " + fmt("%.4g", 1e-3 * x.total) + " kN/m; " + std::to_string(x.n_inside) + " particles inside");
-    const std::vector<Metric> metrics = {
+    std::vector<Metric> metrics = {
         {"install_depth", surface - r.tip_y, "m"},
         {"install_speed", st.meta["install"]["speed"].get<double>(), "m/s"},
         {"driving_resistance_final", r.total, "N/m"},
@@ -109,6 +112,7 @@ int main(int argc, char** argv) {
         {"R_p_cap_final", r.r_p_cap, "N/m"},
         {"D_over_d50", L.diameter / median_particle_size(w), "-"},
     };
+    for (Metric& m : phase_metrics(rr.times)) metrics.push_back(std::move(m));
     run.finish(w, st, rr.end_step - rr.start_step, metrics, {}, {ro.checkpoint_path});
     return kExitOk;
   });

@@ -14,6 +14,7 @@
 #include "core/io/checkpoint.hpp"
 #include "core/base/error.hpp"
 #include "core/base/format.hpp"
+#include "core/base/progress.hpp"
 #include "core/phases/piles.hpp"
 #include "stages/common/stage_cli.hpp"
 
@@ -47,6 +48,8 @@ int main(int argc, char** argv) {
     ro.after_step = ph.after_step;
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
     if (rr.resumed) run.log("resumed at step " + std::to_string(rr.resumed_at));
+    run.log("where the time went: " + describe(rr.times) + "; peak resident memory " + fmt("%.0f", peak_resident_mib()) +
+            " MiB");
     const LoadSummary s = end_load(w, L, st);
 
     run.log("tip resistance (kN/m):\n" + format_load_table(s, L));
@@ -65,7 +68,7 @@ int main(int argc, char** argv) {
     run.log("wall model " + L.wall_model + ": R_p_cap/R_t " + fmt("%.3f", r.r_p_cap / r.r_t) + " (cap only) at 0.1 D; ring share " +
             "beneath the tip " + fmt("%.3f", r.ring_share()) + " (window " + fmt("%.3g", L.ring_window) + " m); D/d50 " +
             fmt("%.3g", d_over_d50));
-    const std::vector<Metric> metrics = {
+    std::vector<Metric> metrics = {
         {"R_p_over_R_t", r.r_p / r.r_t, "-"},
         {"R_p_over_R_t_max", m.r_p / m.r_t, "-"},
         {"q_u", 1e-3 * qu, "kN/m2"},
@@ -86,6 +89,7 @@ int main(int argc, char** argv) {
         {"ring_share_max", m.ring_share(), "-"},
         {"D_over_d50", d_over_d50, "-"},
     };
+    for (Metric& m : phase_metrics(rr.times)) metrics.push_back(std::move(m));
     run.finish(w, st, rr.end_step - rr.start_step, metrics, capacities(s, L), {ro.checkpoint_path});
     return kExitOk;
   });

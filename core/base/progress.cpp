@@ -1,5 +1,7 @@
 #include "core/base/progress.hpp"
 
+#include <sys/resource.h>
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -102,6 +104,12 @@ void Progress::finish() {
     std::fprintf(out_, "%s\n", status_line(done, since_start()).c_str());
   }
   std::fflush(out_);
+}
+
+double peak_resident_mib() {
+  struct rusage u {};
+  if (::getrusage(RUSAGE_SELF, &u) != 0) return 0;
+  return static_cast<double>(u.ru_maxrss) / 1024.0;  // Linux reports KiB
 }
 
 }  // namespace pilebed

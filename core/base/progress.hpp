@@ -46,4 +46,7 @@ class Progress {
   bool finished_ = false, bar_visible_ = false;
 };
 
+// The largest resident memory this process has held so far, MiB (getrusage: the kernel's high-water mark).
+double peak_resident_mib();
+
 }  // namespace pilebed

@@ -1,6 +1,7 @@
 #include "core/engine/engine.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -95,6 +96,11 @@ inline double kick_drift_body(const BodyPass& P, std::int64_t b) {
   return dmax2;
 }
 
+using StepClock = std::chrono::steady_clock;
+inline double seconds_since(StepClock::time_point t0) {
+  return std::chrono::duration<double>(StepClock::now() - t0).count();
+}
+
 // After the drift: walls follow their bodies, and the skin test decides on a rebuild.
 void after_drift(World& w, double dmax2) {
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
@@ -108,16 +114,22 @@ void after_drift(World& w, double dmax2) {
     sg.wbx = w.bx[b] + sg.bx; sg.wby = w.by[b] + sg.by;
   }
   const double dmax = std::sqrt(dmax2);
-  if (!w.list_valid || dmax + std::max(dmax, w.seg_ref_disp) > w.params.skin) rebuild_contacts(w);
+  if (!w.list_valid || dmax + std::max(dmax, w.seg_ref_disp) > w.params.skin) {
+    const auto t0 = StepClock::now();
+    rebuild_contacts(w);
+    w.times.neighbour += seconds_since(t0);
+  }
 }
 
 // The first half of a step from a step boundary: kick, drift, sync, skin test.
 void begin_step(World& w) {
+  const auto t0 = StepClock::now();
   const BodyPass P(w);
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   double dmax2 = 0;
 #pragma omp parallel for schedule(static) reduction(max : dmax2)
   for (std::int64_t b = 0; b < nb; ++b) dmax2 = std::max(dmax2, kick_drift_body(P, b));
+  w.times.integrate += seconds_since(t0);
   after_drift(w, dmax2);
 }
 
@@ -389,13 +401,21 @@ bool guard_step(const World& w, std::int64_t step) { return step % std::max(1, w
 // The second half of a step, from forces to the step boundary; with `fuse` it
 // also runs the first half of the next step (see gather_kick).
 void finish_step(World& w, bool fuse) {
+  const auto t0 = StepClock::now();
   const bool bad = compute_forces(w, w.params.dt);
+  const auto t1 = StepClock::now();
+  w.times.forces += std::chrono::duration<double>(t1 - t0).count();
   fuse = fuse && !bad;
   const double dmax2 = gather_kick(w, true, fuse);
   ++w.step;
   w.time += w.params.dt;
+  w.times.integrate += seconds_since(t1);
   if (bad) report_overlap(w);
-  if (guard_step(w, w.step)) guards(w);
+  if (guard_step(w, w.step)) {
+    const auto t2 = StepClock::now();
+    guards(w);
+    w.times.guards += seconds_since(t2);
+  }
   if (fuse) after_drift(w, dmax2);
 }
 

@@ -119,6 +119,15 @@ struct Ledger {
   double err_abs = 0, err_rel = 0;
 };
 
+// Where the wall time of the steps went, by phase (seconds since the World was made or read). Not
+// state: no step reads it, checkpoints do not hold it, and it never changes a result.
+struct StepTimes {
+  double neighbour = 0;  // contact list rebuilds (binning, candidate pairs, history carried over, re-sort)
+  double forces = 0;     // contact forces
+  double integrate = 0;  // gather of the forces, kick and drift, walls following their bodies
+  double guards = 0;     // NaN and energy checks (the ledger is evaluated there)
+};
+
 struct SimParams {
   double dt = 1e-5;              // s
   double gx = 0, gy = -9.81;     // m/s²
@@ -186,6 +195,7 @@ class World {
   double retired_visc = 0, retired_fric = 0, retired_w = 0;  // books of contacts that left the list
   double ledger_ref_visc = 0, ledger_ref_fric = 0, ledger_ref_w = 0;  // totals at the ledger's reference point
   std::int64_t n_rebuilds = 0;
+  StepTimes times;            // wall-clock accounting only (see StepTimes)
   bool list_valid = false;    // contact list matches the current body set and kinds
   bool forces_valid = false;  // bfx/bfy/btq hold the forces of the current state
   bool ledger_set = false;    // the ledger has a reference point (set by reset_ledger)

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <vector>
 #include <chrono>
 #include <filesystem>
 #include <memory>
@@ -11,6 +12,7 @@
 #include "core/engine/engine.hpp"
 #include "core/base/error.hpp"
 #include "core/io/h5.hpp"
+#include "core/base/format.hpp"
 #include "core/base/progress.hpp"
 
 namespace pilebed {
@@ -108,11 +110,15 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
   };
   if (w.step == start && !state.series.count("ledger_step")) record_ledger();
   const Clock::time_point t0 = Clock::now();
+  const StepTimes engine0 = w.times;
+  auto since = [](Clock::time_point a) { return std::chrono::duration<double>(Clock::now() - a).count(); };
   Clock::time_point last_ckpt = t0;
   while (w.step < target) {
     if (opt.after_step) {
       step_once(w);
+      const Clock::time_point tm = Clock::now();
       opt.after_step(w, state);
+      res.times.measure += since(tm);
     } else {
       // Without a hook the engine may fuse the end of one step with the start of the next (same
       // bits, one pass fewer): advance in chunks that end on the checkpoint steps, short enough for
@@ -123,7 +129,11 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
       n = std::min(n, ledger_every - (w.step - start) % ledger_every);
       advance(w, n);
     }
-    if ((w.step - start) % ledger_every == 0 || w.step == target) record_ledger();
+    if ((w.step - start) % ledger_every == 0 || w.step == target) {
+      const Clock::time_point tl = Clock::now();
+      record_ledger();
+      res.times.ledger += since(tl);
+    }
     bool wrote = false;
     if (rolling && w.step < target) {
       const bool by_steps = opt.checkpoint_every_steps > 0 && w.step % opt.checkpoint_every_steps == 0;
@@ -131,8 +141,10 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
                            std::chrono::duration<double>(Clock::now() - last_ckpt).count() >= opt.checkpoint_every_seconds;
       if (by_steps || by_time) {
         rp.created.clear();
+        const Clock::time_point tc = Clock::now();
         write_checkpoint(opt.checkpoint_path, w, rp, state);
         last_ckpt = Clock::now();
+        res.times.checkpoint += std::chrono::duration<double>(last_ckpt - tc).count();
         ++res.checkpoints;
         wrote = true;
       }
@@ -146,7 +158,29 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
   state.meta.erase(kLoopKey);
   res.end_step = w.step;
   res.wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  res.times.neighbour = w.times.neighbour - engine0.neighbour;
+  res.times.forces = w.times.forces - engine0.forces;
+  res.times.integrate = w.times.integrate - engine0.integrate;
+  res.times.guards = w.times.guards - engine0.guards;
+  res.times.total = res.wall_s;
   return res;
+}
+
+std::string describe(const PhaseTimes& t) {
+  std::vector<std::pair<double, const char*>> parts = {
+      {t.forces, "forces"},       {t.integrate, "integrate"}, {t.neighbour, "neighbour list"}, {t.guards, "guards"},
+      {t.measure, "measurements"}, {t.ledger, "ledger"},      {t.checkpoint, "checkpoints"}};
+  double known = 0;
+  for (const auto& p : parts) known += p.first;
+  parts.push_back({std::max(0.0, t.total - known), "other"});
+  std::stable_sort(parts.begin(), parts.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+  std::string out;
+  for (const auto& [sec, name] : parts) {
+    if (!out.empty()) out += ", ";
+    const double pct = t.total > 0 ? 100 * sec / t.total : 0;
+    out += std::string(name) + " " + fmt("%.0f", pct) + "% (" + fmt("%.3g", sec) + " s)";
+  }
+  return out + " of " + fmt("%.4g", t.total) + " s";
 }
 
 RunResult resume_or_start(World& w, StageState& state, const Provenance& prov, const RunOptions& opt, bool resume) {
@@ -168,6 +202,14 @@ void discard_rolling_checkpoint(const RunOptions& opt) {
   if (opt.checkpoint_path.empty()) return;
   ::unlink(opt.checkpoint_path.c_str());
   ::unlink(xdmf_path_for(opt.checkpoint_path).c_str());
+}
+
+std::vector<Metric> phase_metrics(const PhaseTimes& t) {
+  return {{"time_forces_s", t.forces, "s"},         {"time_integrate_s", t.integrate, "s"},
+          {"time_neighbour_s", t.neighbour, "s"},   {"time_guards_s", t.guards, "s"},
+          {"time_measure_s", t.measure, "s"},       {"time_ledger_s", t.ledger, "s"},
+          {"time_checkpoint_s", t.checkpoint, "s"}, {"time_loop_s", t.total, "s"},
+          {"peak_rss_mib", peak_resident_mib(), "MiB"}};
 }
 
 }  // namespace pilebed

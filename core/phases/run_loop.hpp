@@ -20,6 +20,9 @@
 #include <cstdint>
 #include <functional>
 #include <string>
+#include <vector>
+
+#include "core/io/index.hpp"
 
 #include "core/io/checkpoint.hpp"
 #include "core/engine/world.hpp"
@@ -51,7 +54,22 @@ struct RunOptions {
   std::function<void(const RunProgress&)> progress;
 };
 
+// Wall time of a run by phase, seconds spent by this process: the engine's step phases (StepTimes)
+// and the run loop's own work around them.
+struct PhaseTimes {
+  double neighbour = 0, forces = 0, integrate = 0, guards = 0;  // the engine's (StepTimes)
+  double measure = 0;     // the stage's hook after each step (pile forces, records)
+  double ledger = 0;      // energy ledger rows of the stage's series
+  double checkpoint = 0;  // rolling checkpoints
+  double total = 0;       // the whole loop; what the parts leave is progress lines and bookkeeping
+};
+// "forces 45% (12.3 s), integrate 30%, ..., other 1%" in decreasing order, then the total.
+std::string describe(const PhaseTimes& t);
+// The same as index metrics (time_<phase>_s), with the process's peak resident memory (peak_rss_mib).
+std::vector<Metric> phase_metrics(const PhaseTimes& t);
+
 struct RunResult {
+  PhaseTimes times;
   bool resumed = false;
   std::int64_t start_step = 0;    // world step at which the run began (before any interruption)
   std::int64_t resumed_at = 0;    // world step at which this process began stepping
