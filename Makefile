@@ -16,7 +16,7 @@ BENCH_STEPS ?= 2000
 # The one list of system packages the project needs (Debian 12).
 DEB_PACKAGES := build-essential cmake git pkg-config \
   libeigen3-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libgtest-dev \
-  libsqlite3-dev sqlite3 libxxhash-dev libboost-dev python3 python3-matplotlib python3-h5py python3-numpy \
+  libsqlite3-dev sqlite3 libxxhash-dev libboost-dev python3 python3-matplotlib python3-h5py python3-numpy python3-scipy \
   r-cran-shapes python3-rdata
 
 .PHONY: all deps build test test-kill test-sanitize bench run paper ensemble clean

@@ -21,6 +21,7 @@ import sqlite3
 import sys
 
 import h5py
+from scipy.stats import t as student_t
 
 CASES = ["single_open", "three_open", "three_closed"]
 STUDY = {"single_open": (28412, 25504, 2870), "three_open": (23054, 21360, 1503), "three_closed": (19185, 15400, 3785)}
@@ -126,15 +127,40 @@ def main():
     rc = ms([r["cases"]["three_closed"]["ratio"] for r in recs])[0]
     so = ms([r["cases"]["three_open"]["R_s"] for r in recs])[0]
     sc = ms([r["cases"]["three_closed"]["R_s"] for r in recs])[0]
-    L += ["## The study's trends\n", "| trend | study | pilebed | reproduced |", "|---|---|---|---|",
-          f"| R_p/R_t of the single open pile in 0.80–0.95 | 0.85–0.90 | {sp:.2f} | {'yes' if 0.80 <= sp <= 0.95 else 'no'} |",
-          f"| open group ratio ≈ 0.8 (0.7–0.9) | 0.81 | {ro:.2f} | {'yes' if 0.7 <= ro <= 0.9 else 'no'} |",
-          f"| closed group ratio below open | 0.68 < 0.81 | {rc:.2f} vs {ro:.2f} | {'yes' if rc < ro else 'no'} |",
-          f"| R_s of the closed centre pile above the open one | 3,785 > 1,503 | {1e-3 * sc:,.0f} vs {1e-3 * so:,.0f} | "
-          f"{'yes' if sc > so else 'no'} |", ""]
-    L += ["## Wall time per stage (s, first bed)\n", "| case / stage | wall s | steps |", "|---|---|---|"]
-    for k, (ws, st) in recs[0]["wall"].items():
-        L.append(f"| {k} | {ws:,.0f} | " + (f"{st:,}" if st is not None else "–") + " |" if ws is not None else f"| {k} | – | – |")
+    def ci(v, scale=1.0, d=2):
+        """95% confidence interval of the mean, Student's t with n − 1 degrees of freedom."""
+        v = [x for x in v if x is not None and math.isfinite(x)]
+        if len(v) < 2:
+            return "–"
+        m, sd = ms(v)
+        h = student_t.ppf(0.975, len(v) - 1) * sd / math.sqrt(len(v))
+        return f"[{scale * (m - h):,.{d}f}, {scale * (m + h):,.{d}f}]"
+
+    def paired(a_case, b_case, key):
+        return [r["cases"][a_case][key] - r["cases"][b_case][key] for r in recs]
+
+    L += ["## The study's trends\n",
+          f"Reproduced: judged on the mean over the {n} bed{'s' if n != 1 else ''}. 95% CI: the confidence interval of "
+          "the mean (Student's t over the beds); for a comparison, of the difference paired within each bed — "
+          "where it contains zero the beds cannot tell the two apart.\n",
+          "| trend | study | pilebed (mean) | 95% CI | reproduced |", "|---|---|---|---|---|",
+          f"| R_p/R_t of the single open pile in 0.80–0.95 | 0.85–0.90 | {sp:.2f} | "
+          f"{ci([r['cases']['single_open']['R_p_over_R_t'] for r in recs])} | {'yes' if 0.80 <= sp <= 0.95 else 'no'} |",
+          f"| open group ratio ≈ 0.8 (0.7–0.9) | 0.81 | {ro:.2f} | {ci([r['cases']['three_open']['ratio'] for r in recs])} | "
+          f"{'yes' if 0.7 <= ro <= 0.9 else 'no'} |",
+          f"| closed group ratio below open (open − closed > 0) | 0.81 − 0.68 = 0.13 | {ro - rc:+.2f} | "
+          f"{ci(paired('three_open', 'three_closed', 'ratio'))} | {'yes' if rc < ro else 'no'} |",
+          f"| R_s of the closed centre pile above the open one (closed − open, kN/m) | 3,785 − 1,503 = 2,282 | "
+          f"{1e-3 * (sc - so):+,.0f} | {ci(paired('three_closed', 'three_open', 'R_s'), 1e-3, 0)} | {'yes' if sc > so else 'no'} |", ""]
+    stages = list(dict.fromkeys(k for r in recs for k in r["wall"]))
+    L += ["## Wall time per stage (s; steps in brackets; a 2-core machine shared with other work)\n",
+          "| case / stage | " + " | ".join(f"bed {i + 1}" for i in range(n)) + " |", "|---|" + "---|" * n]
+    for k in stages:
+        cells = []
+        for r in recs:
+            ws, st = r["wall"].get(k, (None, None))
+            cells.append("–" if ws is None else f"{ws:,.0f}" + (f" ({st:,})" if st is not None else ""))
+        L.append(f"| {k} | " + " | ".join(cells) + " |")
     L.append("")
     fig_src = os.path.join(recs[0]["folder"], "figures")
     if os.path.isdir(fig_src):
