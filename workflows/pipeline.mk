@@ -54,7 +54,7 @@ INSTALL_CMD  = $(B)/pilebed-install --in $(R)/bed.h5 $(COMMON) --out $@ --resume
 CURE_CMD     = $(B)/pilebed-cure --in $< $(COMMON) --out $@ --resume
 LOAD_CMD     = $(B)/pilebed-load --in $< $(COMMON) --out $@ --resume
 
-.PHONY: all report loaded FORCE
+.PHONY: all report loaded stamps FORCE
 all: report
 report: $(R)/report.md
 
@@ -85,44 +85,58 @@ $(R)/bed.stamp: FORCE ; $(call stamp,$(DEPOSIT_CMD),$(B)/pilebed-deposit)
 $(R)/bed.h5: $(R)/shapes.h5 $(R)/bed.stamp
 	$(DEPOSIT_CMD)
 
+# The branches: one row per case in workflows/cases.tsv (read by workflows/Snakefile too). Each case is
+# cured and loaded in its own folder from the installation it names; cases naming the same installation
+# share it, and it runs as the first of them (the open row's installation serves the closed row too).
+CASE_TABLE := workflows/cases.tsv
+# Column $(2) of case $(1), or of every case in table order when $(1) is empty (comments and the header
+# line left out).
+case_field = $(strip $(shell awk -F'\t' '/^\#/ || $$1 == "case" || NF == 0 { next } "$(1)" == "" || $$1 == "$(1)" { print $$$(2) }' $(CASE_TABLE)))
+uniq = $(if $(1),$(firstword $(1)) $(call uniq,$(filter-out $(firstword $(1)),$(1))))
+CASES := $(call case_field,,1)
+$(if $(CASES),,$(error $(CASE_TABLE): expected at least one case row (case, install, layout, cure)))
+$(foreach c,$(CASES),$(eval CASE_INSTALL_$(c) := $(call case_field,$(c),2))$(eval CASE_LAYOUT_$(c) := $(call case_field,$(c),3))\
+  $(eval CASE_CURE_$(c) := $(filter-out -,$(call case_field,$(c),4))))
+$(foreach c,$(CASES),$(if $(and $(CASE_INSTALL_$(c)),$(CASE_LAYOUT_$(c))),,$(error $(CASE_TABLE): case $(c): expected install and layout columns)))
+INSTALLS := $(call uniq,$(foreach c,$(CASES),$(CASE_INSTALL_$(c))))
+$(foreach i,$(INSTALLS),$(eval INSTALL_CASE_$(i) := $(firstword $(foreach c,$(CASES),$(if $(filter $(i),$(CASE_INSTALL_$(c))),$(c))))))
+$(foreach c,$(CASES),$(if $(filter $(CASE_LAYOUT_$(c)),$(CASE_LAYOUT_$(INSTALL_CASE_$(CASE_INSTALL_$(c))))),,\
+  $(error $(CASE_TABLE): case $(c): expected layout $(CASE_LAYOUT_$(INSTALL_CASE_$(CASE_INSTALL_$(c)))), the layout of installation $(CASE_INSTALL_$(c)))))
+
 # Installation: the single pile, and the three-pile row that both row cases share.
-$(R)/single_open/installed.stamp: FORCE ; $(call stamp,$(INSTALL_CMD) --case single_open --set pile.layout=single,$(B)/pilebed-install)
-$(R)/single_open/installed.h5: $(R)/bed.h5 $(R)/single_open/installed.stamp
-	$(INSTALL_CMD) --case single_open --set pile.layout=single
+define install_rule
+$(R)/$(1)/installed.stamp: FORCE ; $$(call stamp,$$(INSTALL_CMD) --case $(INSTALL_CASE_$(1)) --set pile.layout=$(CASE_LAYOUT_$(INSTALL_CASE_$(1))),$$(B)/pilebed-install)
+$(R)/$(1)/installed.h5: $(R)/bed.h5 $(R)/$(1)/installed.stamp
+	$$(INSTALL_CMD) --case $(INSTALL_CASE_$(1)) --set pile.layout=$(CASE_LAYOUT_$(INSTALL_CASE_$(1)))
+endef
+$(foreach i,$(INSTALLS),$(eval $(call install_rule,$(i))))
 
-$(R)/three/installed.stamp: FORCE ; $(call stamp,$(INSTALL_CMD) --case three_open --set pile.layout=three,$(B)/pilebed-install)
-$(R)/three/installed.h5: $(R)/bed.h5 $(R)/three/installed.stamp
-	$(INSTALL_CMD) --case three_open --set pile.layout=three
-
-# Curing: open ends, and the frozen plug (closed end) on the same installed row.
-$(R)/single_open/cured.stamp: FORCE ; $(call stamp,$(CURE_CMD) --case single_open --set pile.layout=single,$(B)/pilebed-cure)
-$(R)/single_open/cured.h5: $(R)/single_open/installed.h5 $(R)/single_open/cured.stamp
-	$(CURE_CMD) --case single_open --set pile.layout=single
-
-$(R)/three_open/cured.stamp: FORCE ; $(call stamp,$(CURE_CMD) --case three_open --set pile.layout=three,$(B)/pilebed-cure)
-$(R)/three_open/cured.h5: $(R)/three/installed.h5 $(R)/three_open/cured.stamp
-	@mkdir -p $(@D)
-	$(CURE_CMD) --case three_open --set pile.layout=three
-
-$(R)/three_closed/cured.stamp: FORCE ; $(call stamp,$(CURE_CMD) --case three_closed --set pile.layout=three --set cure.plug=frozen,$(B)/pilebed-cure)
-$(R)/three_closed/cured.h5: $(R)/three/installed.h5 $(R)/three_closed/cured.stamp
-	@mkdir -p $(@D)
-	$(CURE_CMD) --case three_closed --set pile.layout=three --set cure.plug=frozen
+# Curing: open ends, or the case's overrides (the frozen plug: closed end) on its installation. A case
+# whose folder is not its installation's makes its own.
+define cure_rule
+$(R)/$(1)/cured.stamp: FORCE ; $$(call stamp,$$(CURE_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1))$(if $(CASE_CURE_$(1)), $(patsubst %,--set %,$(CASE_CURE_$(1)))),$$(B)/pilebed-cure)
+$(R)/$(1)/cured.h5: $(R)/$(CASE_INSTALL_$(1))/installed.h5 $(R)/$(1)/cured.stamp
+	$(if $(filter-out $(1),$(CASE_INSTALL_$(1))),@mkdir -p $$(@D))
+	$$(CURE_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1))$(if $(CASE_CURE_$(1)), $(patsubst %,--set %,$(CASE_CURE_$(1))))
+endef
+$(foreach c,$(CASES),$(eval $(call cure_rule,$(c))))
 
 # Loading: every case pushed a further 0.1 D; capacities go to the index.
-CASE_LAYOUT_single_open  := single
-CASE_LAYOUT_three_open   := three
-CASE_LAYOUT_three_closed := three
 define load_rule
-$(R)/$(1)/loaded.stamp: FORCE ; $$(call stamp,$$(LOAD_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1)),$(B)/pilebed-load)
+$(R)/$(1)/loaded.stamp: FORCE ; $$(call stamp,$$(LOAD_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1)),$$(B)/pilebed-load)
 $(R)/$(1)/loaded.h5: $(R)/$(1)/cured.h5 $(R)/$(1)/loaded.stamp
 	$$(LOAD_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1))
 endef
-$(foreach c,single_open three_open three_closed,$(eval $(call load_rule,$(c))))
+$(foreach c,$(CASES),$(eval $(call load_rule,$(c))))
 
-LOADED := $(R)/single_open/loaded.h5 $(R)/three_open/loaded.h5 $(R)/three_closed/loaded.h5
-# The three cases loaded, without the per-bed report (what an ensemble of beds in one index needs).
+LOADED := $(foreach c,$(CASES),$(R)/$(c)/loaded.h5)
+# The cases loaded, without the per-bed report (what an ensemble of beds in one index needs).
 loaded: $(LOADED)
+# Every stamp, brought up to date without running a stage: workflows/Snakefile has make write its stamps,
+# so that both tools keep one definition of them and can share a runs folder.
+STAMPS := $(R)/shapes.stamp $(R)/bed.stamp $(foreach i,$(INSTALLS),$(R)/$(i)/installed.stamp) \
+          $(foreach c,$(CASES),$(R)/$(c)/cured.stamp $(R)/$(c)/loaded.stamp)
+stamps: $(STAMPS)
 
 # The report: Table 2 beside the study's, ratios, energy errors, wall times, figures.
 $(R)/report.md: $(LOADED) workflows/report.py workflows/figures/figures.py
