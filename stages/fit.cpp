@@ -69,6 +69,7 @@ struct Options {
   std::optional<int> generate;     // --generate N
   std::string out;                 // --out
   std::string index;               // --index
+  std::string record;              // --record (a per-job record for pilebed-merge)
   std::string log;                 // --log
   std::uint64_t seed = FitOptions{}.seed;
   std::uint64_t generator_seed = OutlineGenSpec{}.seed;
@@ -186,8 +187,9 @@ int run(const Options& cli) {
 
   std::unique_ptr<Index> index;
   std::int64_t run_id = 0;
-  if (!cli.index.empty()) {
-    index = std::make_unique<Index>(cli.index, Index::Mode::read_write);
+  if (!cli.index.empty() || !cli.record.empty()) {
+    index = cli.record.empty() ? std::make_unique<Index>(cli.index, Index::Mode::read_write)
+                               : std::make_unique<Index>(cli.record, Index::Mode::record);
     RunRecord r;
     r.stage = Stage::fit;
     r.input_digest = set.source_digest;
@@ -308,7 +310,9 @@ int main(int argc, char** argv) {
   app.add_option("--restarts", cli.restarts, "independent differential-evolution populations per grain")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  app.add_option("--index", cli.index, "SQLite index to record this run in");
+  auto* o_index = app.add_option("--index", cli.index, "SQLite index to record this run in");
+  app.add_option("--record", cli.record, "record this run in a file of its own instead, for pilebed-merge")
+      ->excludes(o_index);
   app.add_option("--log", cli.log, "run log (default: <out without .h5>.log)");
   app.add_option("--threads", cli.threads, "OpenMP threads (results do not depend on it; 0: OpenMP's default)")
       ->check(CLI::NonNegativeNumber);

@@ -5,6 +5,9 @@
 #include <sqlite3.h>
 
 #include <algorithm>
+#include <map>
+#include <set>
+#include <tuple>
 #include <array>
 #include <charconv>
 #include <chrono>
@@ -176,7 +179,7 @@ struct Connection {
   }
 
   void require_writable(const std::string& what) const {
-    if (mode != Mode::read_write)
+    if (mode == Mode::read_only)
       throw InputError(path, what, "an index opened for writing", "it was opened read-only");
   }
 
@@ -235,6 +238,8 @@ class Stmt {
     return check(sqlite3_bind_text(s_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
   }
   Stmt& bind(int i, std::string_view v) { return bind(i, std::string(v)); }
+  // A value read from another statement, as SQLite holds it (type and bits).
+  Stmt& bind_value(int i, const sqlite3_value* v) { return check(sqlite3_bind_value(s_, i, v)); }
   template <class T>
   Stmt& bind(int i, const std::optional<T>& v) {
     if (!v) return check(sqlite3_bind_null(s_, i));
@@ -336,20 +341,29 @@ void Connection::open() {
   if (rc != SQLITE_OK) fail(rc, "open");
   sqlite3_extended_result_codes(db, 1);
   sqlite3_busy_timeout(db, static_cast<int>(std::lround(busy_timeout_s * 1000)));
+  // A record takes its lock before the first read and keeps it: set before anything touches the file.
+  if (mode == Mode::record) exec("PRAGMA locking_mode = EXCLUSIVE", "PRAGMA locking_mode");
   check_version(read_version());
   exec("PRAGMA foreign_keys = ON", "PRAGMA foreign_keys");
   if (mode == Mode::read_only) return;
 
-  {
+  if (mode == Mode::record) {
+    // The rollback journal: no shared-memory file, so a network file system serves as well as a local
+    // disk. A killed job leaves a hot journal that its next attempt rolls back on opening.
+    Stmt j(*this, "PRAGMA journal_mode = DELETE", "PRAGMA journal_mode");
+    j.step();
+    if (j.text(0) != "delete") throw InputError(path, "journal_mode", "delete (a rollback journal)", j.text(0));
+    exec("PRAGMA synchronous = FULL", "PRAGMA synchronous");
+  } else {
     Stmt wal(*this, "PRAGMA journal_mode = WAL", "PRAGMA journal_mode");
     wal.step();
     const std::string got = wal.text(0);
     if (got != "wal")
       throw InputError(path, "journal_mode", "wal (a local file system that supports it)", got);
+    // In WAL mode NORMAL keeps every committed transaction through a killed process; only a power cut
+    // can lose the last few commits, and never corrupts the file.
+    exec("PRAGMA synchronous = NORMAL", "PRAGMA synchronous");
   }
-  // In WAL mode NORMAL keeps every committed transaction through a killed process; only a power cut
-  // can lose the last few commits, and never corrupts the file.
-  exec("PRAGMA synchronous = NORMAL", "PRAGMA synchronous");
 
   // Creation and migration race between parallel stages on a new file: the version is read again
   // under the write lock, so exactly one of them does the work.
@@ -596,6 +610,214 @@ std::optional<std::int64_t> Index::find_run_by_output(const std::string& digest)
   s.bind(1, digest);
   if (!s.step()) return std::nullopt;
   return s.integer(0);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Merging records (results_schema/index.md, "Records")
+
+namespace {
+
+// One finished run of a record: what merge_records orders by and looks up; the rest is copied as is.
+struct RecordRun {
+  std::size_t record = 0;  // position in the list of records
+  std::int64_t run_id = 0;  // its id in the record
+  std::string stage, status, input_digest, output_digest, started_at;
+  std::optional<CaseRecord> case_record;
+};
+
+// Copies the rows `select` yields for run `from_id` of `from` into `to` through `insert`, whose ?1 is
+// the run's new id and ?2, ?3, ... the selected columns in order. Values go across as SQLite holds them
+// (type and bits), so a capacity reads back as the same double it was in the record.
+void copy_rows(const Connection& from, std::int64_t from_id, std::string_view select, const Connection& to,
+               std::int64_t to_id, std::string_view insert, const std::string& what) {
+  Stmt src(from, select, what);
+  src.bind(1, from_id);
+  Stmt dst(to, insert, what);
+  const int n = sqlite3_column_count(src.get());
+  while (src.step()) {
+    dst.bind(1, to_id);
+    for (int c = 0; c < n; ++c) dst.bind_value(c + 2, sqlite3_column_value(src.get(), c));
+    dst.run();
+  }
+}
+
+// Parents before children: Kahn's order over "my input digest is your output digest", taking among the
+// runs that are free the one that started first (then record and run id), so the order, and with it the
+// run ids the index hands out, depends only on the records, not on the order they were named in.
+std::vector<RecordRun> parents_first(std::vector<RecordRun> runs, const std::vector<std::string>& records) {
+  std::map<std::string, std::vector<std::size_t>> producers;  // output digest -> ok runs that wrote it
+  for (std::size_t i = 0; i < runs.size(); ++i)
+    if (runs[i].status == "ok") producers[runs[i].output_digest].push_back(i);
+  std::vector<std::size_t> waiting(runs.size(), 0);
+  std::vector<std::vector<std::size_t>> children(runs.size());
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    if (runs[i].input_digest.empty()) continue;
+    const auto p = producers.find(runs[i].input_digest);
+    if (p == producers.end()) continue;
+    for (std::size_t j : p->second) {
+      if (j == i) continue;
+      children[j].push_back(i);
+      ++waiting[i];
+    }
+  }
+  auto key = [&](std::size_t i) { return std::tie(runs[i].started_at, runs[i].record, runs[i].run_id); };
+  auto earlier = [&](std::size_t a, std::size_t b) { return key(a) < key(b); };
+  std::set<std::size_t, decltype(earlier)> free(earlier);
+  for (std::size_t i = 0; i < runs.size(); ++i)
+    if (waiting[i] == 0) free.insert(i);
+  std::vector<RecordRun> out;
+  out.reserve(runs.size());
+  while (!free.empty()) {
+    const std::size_t i = *free.begin();
+    free.erase(free.begin());
+    out.push_back(runs[i]);
+    for (std::size_t c : children[i])
+      if (--waiting[c] == 0) free.insert(c);
+  }
+  if (out.size() != runs.size()) {
+    for (std::size_t i = 0; i < runs.size(); ++i)
+      if (waiting[i] != 0)
+        throw InputError(records[runs[i].record], "runs.input_digest",
+                         "a lineage without cycles (no run reads a file that it or its descendants wrote)",
+                         "run " + std::to_string(runs[i].run_id) + " in a cycle");
+  }
+  return out;
+}
+
+}  // namespace
+
+Index::MergeSummary Index::merge_records(const std::vector<std::string>& records) {
+  MergeSummary sum;
+  // Every record is opened and checked before the first write, so a refused one leaves the index as it
+  // was (and a record is never changed: it is opened read-only).
+  std::vector<std::unique_ptr<Index>> opened;
+  std::vector<RecordRun> runs;
+  for (std::size_t k = 0; k < records.size(); ++k) {
+    const std::string& path = records[k];
+    // A non-empty journal beside a record is a transaction its job did not finish (killed while it
+    // wrote). Reading would have to roll it back, which is the next attempt's business, not a merge's.
+    const std::string journal = path + "-journal";
+    std::error_code ec;
+    if (std::filesystem::is_regular_file(journal, ec) && std::filesystem::file_size(journal, ec) > 0)
+      throw InputError(path, "journal", "a record whose job finished writing it",
+                       "an unfinished transaction in " + journal + " (its job was killed while writing: run it again)");
+    auto rec = std::make_unique<Index>(path, Mode::read_only, impl_->busy_timeout_s);
+    {
+      Stmt q(*rec->impl_, "PRAGMA quick_check", "quick_check");
+      q.step();
+      if (q.text(0) != "ok")
+        throw InputError(path, "quick_check", "an intact SQLite file (quick_check: ok)", q.text(0));
+    }
+    Stmt s(*rec->impl_,
+           "SELECT r.run_id, r.stage, r.status, r.input_digest, r.output_digest, r.started_at, c.name, c.scale,"
+           " c.description, (SELECT count(*) FROM capacities k WHERE k.run_id = r.run_id)"
+           " FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id ORDER BY r.run_id",
+           "runs");
+    int finished = 0, running = 0;
+    while (s.step()) {
+      RecordRun r;
+      r.record = k;
+      r.run_id = s.integer(0);
+      r.stage = s.text(1);
+      r.status = s.text(2);
+      r.input_digest = s.text(3);
+      r.output_digest = s.text(4);
+      r.started_at = s.text(5);
+      if (!s.null(6)) r.case_record = CaseRecord{s.text(6), s.text(7), s.text(8)};
+      if (r.status == "running") {
+        ++running;
+        continue;
+      }
+      const std::string field = "runs[run_id " + std::to_string(r.run_id) + "].";
+      if (r.status == "ok" && r.output_digest.empty())
+        throw InputError(path, field + "output_digest", "the digest of the file an ok run wrote", "none");
+      if (r.status == "ok" && r.stage == "load" && s.integer(9) == 0)
+        throw InputError(path, field + "capacities", "the capacities an ok load run records", "none");
+      ++finished;
+      runs.push_back(std::move(r));
+    }
+    if (finished == 0)
+      throw InputError(path, "runs.status", "a finished run (ok or failed) in a record its job completed",
+                       running ? std::to_string(running) + " run(s) still 'running' (a job killed and not run again)"
+                               : "no runs");
+    sum.attempts_left_out += running;
+    opened.push_back(std::move(rec));
+  }
+  sum.records = static_cast<int>(records.size());
+
+  Transaction tx(*this);
+  for (const RecordRun& r : parents_first(std::move(runs), records)) {
+    const Connection& from = *opened[r.record]->impl_;
+    const std::string& path = records[r.record];
+    std::optional<std::int64_t> case_id;
+    if (r.case_record) {
+      Stmt c(*impl_,
+             "INSERT INTO cases (name, scale, description) VALUES (?1, ?2, ?3) "
+             "ON CONFLICT (name, scale) DO UPDATE SET description = COALESCE(cases.description, excluded.description) "
+             "RETURNING case_id",
+             "cases");
+      c.bind(1, r.case_record->name).bind(2, r.case_record->scale).bind(3, r.case_record->description);
+      c.step();
+      case_id = c.integer(0);
+    }
+    {
+      // Merged before? An ok run by what it wrote; a failed one, which wrote nothing, by what it read
+      // and when it started.
+      Stmt q(*impl_,
+             r.status == "ok"
+                 ? "SELECT run_id FROM runs WHERE stage = ?1 AND case_id IS ?2 AND output_digest = ?3 AND status = 'ok'"
+                 : "SELECT run_id FROM runs WHERE stage = ?1 AND case_id IS ?2 AND input_digest IS ?4"
+                   " AND started_at = ?5 AND status = 'failed'",
+             "runs");
+      q.bind(1, r.stage).bind(2, case_id);
+      if (r.status == "ok")
+        q.bind(3, r.output_digest);
+      else
+        q.bind(4, r.input_digest).bind(5, r.started_at);
+      if (q.step()) {
+        ++sum.runs_present;
+        continue;
+      }
+    }
+    const std::optional<std::int64_t> parent =
+        r.input_digest.empty() ? std::nullopt : find_run_by_output(r.input_digest);
+    Stmt src(from,
+             "SELECT stage, input_digest, output_digest, output_path, status, started_at, ended_at, wall_time_s, steps,"
+             " threads, program_version, git_revision, seed, scene_digest, message FROM runs WHERE run_id = ?1",
+             "runs");
+    src.bind(1, r.run_id);
+    if (!src.step()) throw InputError(path, "runs", "run " + std::to_string(r.run_id) + " while the merge reads it");
+    Stmt ins(*impl_,
+             "INSERT INTO runs (case_id, parent_run_id, stage, input_digest, output_digest, output_path, status,"
+             " started_at, ended_at, wall_time_s, steps, threads, program_version, git_revision, seed, scene_digest,"
+             " message) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17)",
+             "runs");
+    ins.bind(1, case_id).bind(2, parent);
+    for (int c = 0; c < 15; ++c) ins.bind_value(c + 3, sqlite3_column_value(src.get(), c));
+    ins.run();
+    const std::int64_t id = sqlite3_last_insert_rowid(impl_->db);
+    copy_rows(from, r.run_id, "SELECT name, value, unit FROM parameters WHERE run_id = ?1 ORDER BY rowid", *impl_, id,
+              "INSERT INTO parameters (run_id, name, value, unit) VALUES (?1, ?2, ?3, ?4)", "parameters");
+    copy_rows(from, r.run_id, "SELECT name, value, unit FROM metrics WHERE run_id = ?1 ORDER BY rowid", *impl_, id,
+              "INSERT INTO metrics (run_id, name, value, unit) VALUES (?1, ?2, ?3, ?4)", "metrics");
+    copy_rows(from, r.run_id,
+              "SELECT pile_index, role, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe FROM capacities"
+              " WHERE run_id = ?1 ORDER BY rowid",
+              *impl_, id,
+              "INSERT INTO capacities (run_id, pile_index, role, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe)"
+              " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+              "capacities");
+    copy_rows(from, r.run_id,
+              "SELECT stage, step, time_s, E_pot, E_kin, E_strain, D_visc, D_fric, W_boundary, err_abs, err_rel"
+              " FROM ledger WHERE run_id = ?1 ORDER BY rowid",
+              *impl_, id,
+              "INSERT INTO ledger (run_id, stage, step, time_s, E_pot, E_kin, E_strain, D_visc, D_fric, W_boundary,"
+              " err_abs, err_rel) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+              "ledger");
+    ++sum.runs_added;
+  }
+  tx.commit();
+  return sum;
 }
 
 Table Index::query(std::string_view sql, const std::vector<std::string>& params) const {

@@ -8,6 +8,11 @@
 // takes the lock up front, so it never fails half-way on a lock upgrade), and a lock that stays taken for
 // longer than the busy timeout is reported, not waited on forever. One Index object belongs to one thread,
 // and to one process: open a new one after fork().
+//
+// On a cluster the index is not written by the jobs: SQLite's WAL mode needs memory shared by every
+// process on one host, and its locks are unreliable over a network file system. Each job writes its runs
+// into a record of its own instead (Mode::record: an index file only that job opens), and one process
+// folds the records into the index afterwards (merge_records). results_schema/index.md, "Records".
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -128,6 +133,12 @@ class Index {
   enum class Mode {
     read_only,   // the file must exist and hold an index of this version
     read_write,  // created, or migrated to this version, when needed
+    // A per-job record: read_write for one process on any file system. Rollback journal instead of WAL
+    // and the lock held exclusively from the first read to the close, so SQLite needs no shared memory
+    // and takes no lock a network file system could lose; another process opening it waits for the
+    // busy timeout and is refused. Parents are not found in a record (find_run_by_output looks only in
+    // it): merge_records links them by digest.
+    record,
   };
 
   // Throws InputError naming `path` for a missing file (read_only), a file that is not SQLite, an
@@ -177,6 +188,26 @@ class Index {
   // statement that writes when the index is open read-only. Meant for reading: a write made through it
   // (read_write mode) bypasses the checks of the add_* calls.
   Table query(std::string_view sql, const std::vector<std::string>& params = {}) const;
+
+  // What merge_records did: how many runs it copied, how many the index already held (records merged
+  // before), and how many it left out because their record still says `running` (attempts killed before
+  // they finished, whose job was then run again).
+  struct MergeSummary {
+    int records = 0;
+    int runs_added = 0;
+    int runs_present = 0;
+    int attempts_left_out = 0;
+  };
+  // Folds records (files written with Mode::record, or any index of this version) into this index, all
+  // of them in one transaction. A run is identified by stage, case and output digest (a failed run, which
+  // has none, by stage, case, input digest and start time), so merging a record twice adds nothing. Run
+  // and case ids are given anew; a run's parent is the newest ok run whose output digest is the run's
+  // input digest, found in this index as the stages find it when writing directly, and records are taken
+  // parents first. Every record is checked before anything is written, and an InputError names the first
+  // one refused, its field and what was expected: not an index, damaged (SQLite's quick_check), an
+  // unfinished transaction in a journal beside it, no finished run, an ok run without its output digest,
+  // a load run without capacities. Then the index is left as it was.
+  MergeSummary merge_records(const std::vector<std::string>& records);
 
   // The schema and migrations compiled into this build (for the tests that hold them to the files in
   // results_schema/). migration_sql(v) upgrades version v to v + 1.

@@ -50,7 +50,11 @@ void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input) {
   app.add_option("--set", opt.overrides, "override a scene value: section.key=value (repeatable)");
   if (needs_input) app.add_option("--in", opt.in, "input checkpoint (the previous stage's output)")->required();
   app.add_option("--out", opt.out, "output checkpoint (.h5)")->required();
-  app.add_option("--index", opt.index, "SQLite index to record this run in");
+  auto* index = app.add_option("--index", opt.index, "SQLite index to record this run in");
+  app.add_option("--record", opt.record,
+                 "record this run in a file of its own instead, for pilebed-merge to fold into the index (a "
+                 "cluster job: no shared index written over the network)")
+      ->excludes(index);
   app.add_option("--case", opt.case_name, "case name for the index (single_open, three_open, three_closed)");
   app.add_option("--scale", opt.scale, "scale label for the index (default: the scene's name)");
   app.add_option("--log", opt.log, "run log (default: <out without .h5>.log)");
@@ -124,8 +128,9 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
   }
   log_ = std::fopen(logpath.c_str(), opt_.resume ? "a" : "w");
   if (!log_) throw InputError(logpath, "--log", "a writable run log path");
-  if (!opt_.index.empty()) {
-    index_ = std::make_unique<Index>(opt_.index, Index::Mode::read_write);
+  if (!opt_.index.empty() || !opt_.record.empty()) {
+    index_ = opt_.record.empty() ? std::make_unique<Index>(opt_.index, Index::Mode::read_write)
+                                 : std::make_unique<Index>(opt_.record, Index::Mode::record);
     RunRecord r;
     if (!opt_.case_name.empty())
       r.case_record = CaseRecord{opt_.case_name, opt_.scale.empty() ? scene_.name : opt_.scale, ""};

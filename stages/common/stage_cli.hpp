@@ -25,6 +25,7 @@ struct StageOptions {
   std::string in;                       // --in: the previous stage's checkpoint
   std::string out;                      // --out: this stage's checkpoint
   std::string index;                    // --index: SQLite index to record the run in (optional)
+  std::string record;                   // --record: a per-job record instead (cluster runs; pilebed-merge)
   std::string case_name;                // --case: single_open, three_open, three_closed, ...
   std::string scale;                    // --scale label for the index (default: the scene's name)
   std::string log;                      // --log: run log (default: <out>.log)
