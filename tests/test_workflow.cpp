@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <cstdio>
@@ -224,4 +225,56 @@ TEST(WorkflowTiny, EndToEndThenKilledThenParallel) {
   }
   std::error_code ec;
   if (!HasFailure()) fs::remove_all(scratch(), ec);
+}
+
+// workflows/Snakefile runs what pipeline.mk runs: the same stage commands, case by case, for the same
+// bed (dry runs of both; the thread count, which each tool chooses, left out). Both read the branches
+// from workflows/cases.tsv, so this fails when a command of one of them changes alone.
+namespace {
+
+std::vector<std::string> stage_commands(const std::string& cmd) {
+  std::vector<std::string> out;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (!p) return out;
+  char buf[8192];
+  const std::string build = PILEBED_BINARY_DIR "/pilebed-";
+  while (std::fgets(buf, sizeof buf, p)) {
+    std::string line(buf);
+    line.erase(0, line.find_first_not_of(" \t"));
+    while (!line.empty() && (line.back() == '\n' || line.back() == ' ')) line.pop_back();
+    if (line.rfind(build, 0) != 0 && line.rfind("/usr/bin/python3 workflows/", 0) != 0) continue;
+    for (const std::string t : {"--threads $(workflows/tools/threads.sh 1)", "--threads 1"})
+      if (const auto at = line.find(t); at != std::string::npos) line.replace(at, t.size(), "--threads N");
+    // Collapse runs of spaces (make leaves two where an empty variable was).
+    std::string squeezed;
+    for (char c : line)
+      if (!(c == ' ' && !squeezed.empty() && squeezed.back() == ' ')) squeezed += c;
+    out.push_back(squeezed);
+  }
+  ::pclose(p);
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+}  // namespace
+
+TEST(WorkflowSnakefile, RunsTheCommandsOfPipelineMk) {
+  if (!have_tools()) GTEST_SKIP() << "stage binaries, make or /usr/bin/python3 missing";
+  if (std::system("command -v snakemake >/dev/null") != 0) GTEST_SKIP() << "snakemake missing";
+  const fs::path runs = scratch() / "dry";
+  const std::string common = "BUILD='" PILEBED_BINARY_DIR "' RUNS='" + runs.string() + "'";
+  const auto mk = stage_commands("make -n --no-print-directory -C '" PILEBED_SOURCE_DIR
+                                 "' -f workflows/pipeline.mk SCALE=tiny SEED=2 THREADS=1 CKPT_S=1 " + common +
+                                 " 2>&1");
+  const auto smk = stage_commands("cd '" PILEBED_SOURCE_DIR "' && snakemake -n -p --nolock -j1 --rerun-triggers mtime "
+                                  "--snakefile workflows/Snakefile --config scale=tiny seed=2 ckpt_s=1 build='" PILEBED_BINARY_DIR
+                                  "' runs='" + runs.string() + "' 2>&1");
+  ASSERT_EQ(mk.size(), 12u) << "sand outlines, fit, deposit, 2 installs, 3 cures, 3 loads, report";
+  EXPECT_EQ(smk, mk);
+  // Snakemake had make write the stamps, so make finds them as its own would be.
+  for (const char* s : {"shapes", "bed", "single_open/installed", "three/installed", "three_closed/cured",
+                        "three_open/loaded"})
+    EXPECT_TRUE(fs::exists(runs / "tiny" / "seed2" / (std::string(s) + ".stamp"))) << s;
+  std::error_code ec;
+  if (!HasFailure()) fs::remove_all(runs, ec);
 }
