@@ -2,6 +2,7 @@
 #   make run    dependencies, build, the demo pipeline
 #   make test   dependencies, build, the test suite
 #   make test-kill  every stage SIGKILLed at KILLS (20) random moments and resumed (make test runs a few)
+#   make test-cluster   the tiny ensemble through Snakemake on a one-node Slurm started here, one job killed
 #   make test-sanitize  the test suite built with AddressSanitizer and UndefinedBehaviorSanitizer
 #   make bench  speed against the LAMMPS baseline on the shared bench bed
 #   make ensemble  N beds (N=5) of one scale (SCALE=demo), the three cases on each, mean and 95% CI
@@ -17,9 +18,10 @@ BENCH_STEPS ?= 2000
 DEB_PACKAGES := build-essential cmake git pkg-config \
   libeigen3-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libgtest-dev \
   libsqlite3-dev sqlite3 libxxhash-dev libboost-dev python3 python3-matplotlib python3-h5py python3-numpy python3-scipy \
-  r-cran-shapes python3-rdata
+  r-cran-shapes python3-rdata \
+  snakemake slurmctld slurmd slurm-client munge
 
-.PHONY: all deps build test test-kill test-sanitize bench run paper ensemble clean
+.PHONY: all deps build test test-kill test-cluster test-sanitize bench run paper ensemble clean
 all: build
 
 deps:
@@ -48,6 +50,13 @@ test: build
 KILLS ?= 20
 test-kill: build
 	OMP_WAIT_POLICY=passive PILEBED_KILLS=$(KILLS) $(BUILD)/pilebed_tests --gtest_filter='StageKill.*'
+# The workflow on a real Slurm (tests/slurm/cluster_test.sh): munged, slurmctld and slurmd started on this
+# machine in a scratch folder, the tiny ensemble (two beds) through Snakemake's --slurm in records mode with
+# one stage job SIGKILLed mid-stage and run again, the merged index compared with a local pipeline.mk run
+# of the same beds; every daemon stopped on the way out. Runs as root (slurmd).
+test-cluster: build
+	OMP_WAIT_POLICY=passive tests/slurm/cluster_test.sh $(BUILD)
+
 # The suite again, built with AddressSanitizer and UndefinedBehaviorSanitizer in its own folder: the
 # tests run the stage binaries of the folder they were built in, so the tiny workflow runs sanitized
 # stages too. Any finding (memory error, leak, undefined behaviour) stops its process with an error and
