@@ -95,17 +95,22 @@ SCALE ?= demo
 SEED0 ?= 1
 ENSEMBLE_RUNS = runs/ensemble
 ENSEMBLE_DIR  = $(ENSEMBLE_RUNS)/$(SCALE)
+# A bed whose stage stops (a guard, say) does not stop the others: make -k runs what does not depend on
+# it, the report counts each quantity over the beds that have it, and the command then fails naming them.
 ensemble: build
-	@for k in $$(seq $(SEED0) $$(( $(SEED0) + $(N) - 1 ))); do \
+	@failed=""; for k in $$(seq $(SEED0) $$(( $(SEED0) + $(N) - 1 ))); do \
 	  echo "ensemble: bed $$k of seeds $(SEED0)..$$(( $(SEED0) + $(N) - 1 )) ($(SCALE))"; \
 	  for target in $(ENSEMBLE_RUNS)/$(SCALE)/seed$$k/bed.h5 loaded; do \
 	    jobs=$$([ $$target = loaded ] && echo 2 || echo 1); \
-	    $(MAKE) --no-print-directory -f workflows/pipeline.mk -j$$jobs SCALE=$(SCALE) SEED=$$k BUILD=$(BUILD) \
-	      RUNS=$(ENSEMBLE_RUNS) INDEX=$(ENSEMBLE_DIR)/index.sqlite $$target || exit $$?; \
+	    $(MAKE) --no-print-directory -k -f workflows/pipeline.mk -j$$jobs SCALE=$(SCALE) SEED=$$k BUILD=$(BUILD) \
+	      RUNS=$(ENSEMBLE_RUNS) INDEX=$(ENSEMBLE_DIR)/index.sqlite $$target || { failed="$$failed $$k"; break; }; \
 	  done; \
-	done
+	done; \
 	/usr/bin/python3 workflows/ensemble.py --index $(ENSEMBLE_DIR)/index.sqlite --query $(BUILD)/pilebed-query \
-	  --scale $(SCALE) --out $(ENSEMBLE_DIR)/ensemble.md
+	  --scale $(SCALE) --out $(ENSEMBLE_DIR)/ensemble.md || exit $$?; \
+	if [ -n "$$failed" ]; then \
+	  echo "ensemble: a stage of the beds of seed(s)$$failed stopped (see their logs under $(ENSEMBLE_DIR)/); the report counts the others" >&2; \
+	  exit 3; fi
 
 clean:
 	rm -rf $(BUILD) $(SAN_BUILD)
