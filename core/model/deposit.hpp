@@ -26,7 +26,7 @@
 // Settling: contact dashpots at damping ratio deposit.settle_damping_ratio
 // (a temporary pair table; the scene's table is back in place when the bed is
 // returned), plus kinetic damping once a lift has landed (all dynamic bodies
-// stopped whenever the bed's kinetic energy has passed a maximum; deposit.cpp,
+// stopped whenever the bed's kinetic energy has passed a maximum; deposit_settle.cpp,
 // settle(), says why dashpots alone leave the whole-bed vibration ringing for
 // tens of seconds). Settled means SettleMeasure below the scene's limits.
 //
@@ -81,7 +81,7 @@ struct LiftReport {
   std::int64_t steps = 0;
   double time_s = 0;                // simulated time of this lift
   SettleMeasure settled;            // the criterion values when it was accepted
-  // Kinetic damping (see deposit.cpp, settle): active from this time on (the band's free fall; 0 for the
+  // Kinetic damping (see deposit_settle.cpp, settle): active from this time on (the band's free fall; 0 for the
   // final settle); the energy it took out (booked as viscous dissipation) and how often it acted.
   double kinetic_damping_from_s = 0;
   double kinetic_damping_J = 0;
