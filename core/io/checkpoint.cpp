@@ -1,20 +1,16 @@
+// The restart module of a checkpoint (checkpoint.hpp): every member of World that a step reads, under
+// /pilebed, written and read back bit for bit; write_checkpoint puts the file's parts together
+// (checkpoint_parts.hpp), read_checkpoint reads only the module.
 #include "core/io/checkpoint.hpp"
-
-#include <omp.h>
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <cstring>
-#include <ctime>
-#include <filesystem>
-#include <fstream>
 #include <numeric>
 
-#include "core/engine/engine.hpp"
 #include "core/base/error.hpp"
+#include "core/engine/engine.hpp"
+#include "core/io/checkpoint_parts.hpp"
 #include "core/io/h5.hpp"
-#include "pilebed/version.hpp"
 
 namespace pilebed {
 
@@ -33,65 +29,10 @@ static_assert(sizeof(Contact) == 40 && sizeof(ContactForce) == 32 && sizeof(Cont
               "contact history changed: update /pilebed/contacts and the schema");
 #endif
 
-namespace {
+namespace ckpt {
 
 using h5::Group;
 using h5::Shape;
-using h5::kAny;
-
-std::int64_t n64(std::size_t n) { return static_cast<std::int64_t>(n); }
-
-// ---- writing ------------------------------------------------------------------------------------------
-
-// An H5MD time-dependent element holding the current frame only: step [1], time [1], value [1][...].
-void write_frame(const Group& parent, const std::string& name, const World& w, const std::vector<double>& value,
-                 const Shape& item_shape, const char* unit) {
-  Group g = parent.create_group(name);
-  g.write("step", std::vector<std::int64_t>{w.step});
-  g.write("time", std::vector<double>{w.time}).write_attr_vlen("unit", "s");
-  Shape s{1};
-  s.insert(s.end(), item_shape.begin(), item_shape.end());
-  h5::Object v = g.write("value", value, s);
-  if (unit) v.write_attr_vlen("unit", unit);
-}
-
-void write_box(const Group& particles_group) {
-  Group box = particles_group.create_group("box");
-  box.write_attr("dimension", std::int32_t{2});
-  box.write_attr("boundary", std::vector<std::string>{"none", "none"});
-}
-
-void write_root_attrs(const Group& root, const Provenance& p) {
-  root.write_attr("file_type", std::string(kCheckpointFileType));
-  root.write_attr("schema_version", kCheckpointSchemaVersion);
-  root.write_attr("program_version", p.program_version.empty() ? std::string(kProgramVersion) : p.program_version);
-  root.write_attr("git_revision", p.git_revision.empty() ? std::string(kGitRevision) : p.git_revision);
-  root.write_attr("stage", p.stage);
-  root.write_attr("scene_digest", p.scene_digest);
-  root.write_attr("parent_digest", p.parent_digest);
-  root.write_attr("seed", p.seed);
-  root.write_attr("threads", p.threads);
-  root.write_attr("created", p.created.empty() ? iso8601_utc_now() : p.created);
-  root.write_attr("partial", std::int32_t{p.partial ? 1 : 0});
-}
-
-void write_h5md_meta(const Group& root) {
-  Group h = root.create_group("h5md");
-  h.write_attr("version", std::vector<std::int32_t>{1, 1});
-  h.create_group("author").write_attr("name", std::string("pilebed"));
-  Group c = h.create_group("creator");
-  c.write_attr("name", std::string("pilebed"));
-  c.write_attr("version", std::string(kProgramVersion));
-  Group units = h.create_group("modules").create_group("units");
-  units.write_attr("version", std::vector<std::int32_t>{1, 0});
-  units.write_attr_vlen("system", "SI");
-}
-
-// Bodies in stable-id order; elements in the order of their bodies, each body's in local order.
-struct Order {
-  std::vector<std::int32_t> body_slots;  // by stable id
-  std::vector<std::int32_t> elem_slots;  // file order
-};
 
 Order file_order(const World& w) {
   Order o;
@@ -102,76 +43,6 @@ Order file_order(const World& w) {
   for (std::int32_t b : o.body_slots)
     for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) o.elem_slots.push_back(k);
   return o;
-}
-
-template <class T, class F> std::vector<T> gather_by(const std::vector<std::int32_t>& slots, F&& f) {
-  std::vector<T> v(slots.size());
-  for (std::size_t i = 0; i < slots.size(); ++i) v[i] = f(slots[i]);
-  return v;
-}
-
-void write_particles(const Group& root, const World& w, const Order& o) {
-  Group particles = root.create_group("particles");
-  const std::size_t ne = o.elem_slots.size(), nb = o.body_slots.size();
-
-  // Element centres and velocities from the body state (the hot element copies may lag a step
-  // behind in their velocities: they hold the half-step values the contact loop used).
-  std::vector<double> pos(2 * ne), vel(2 * ne);
-  for (std::size_t i = 0; i < ne; ++i) {
-    const int k = o.elem_slots[i];
-    const int b = w.ebody[k];
-    const double rx = w.bc[b] * w.elx[k] - w.bs[b] * w.ely[k], ry = w.bs[b] * w.elx[k] + w.bc[b] * w.ely[k];
-    pos[2 * i] = w.bx[b] + rx;
-    pos[2 * i + 1] = w.by[b] + ry;
-    vel[2 * i] = w.bvx[b] - w.bw[b] * ry;
-    vel[2 * i + 1] = w.bvy[b] + w.bw[b] * rx;
-  }
-  Group soil = particles.create_group("soil");
-  write_box(soil);
-  write_frame(soil, "position", w, pos, {n64(ne), 2}, "m");
-  write_frame(soil, "velocity", w, vel, {n64(ne), 2}, "m s-1");
-  soil.write("radius", gather_by<double>(o.elem_slots, [&](int k) { return w.el[k].r; })).write_attr_vlen("unit", "m");
-  soil.write("species", gather_by<std::int32_t>(o.elem_slots, [&](int k) {
-    return static_cast<std::int32_t>(w.bkind[w.ebody[k]]);
-  }));
-  soil.write("id", gather_by<std::int32_t>(o.elem_slots, [&](int k) { return w.eid[k]; }));
-  soil.write("body", gather_by<std::int32_t>(o.elem_slots, [&](int k) { return w.bid[w.ebody[k]]; }));
-  soil.write("material", gather_by<std::int32_t>(o.elem_slots, [&](int k) { return w.el[k].mat; }));
-
-  Group bodies = particles.create_group("bodies");
-  write_box(bodies);
-  std::vector<double> bpos(2 * nb), bvel(2 * nb), bf(2 * nb);
-  for (std::size_t i = 0; i < nb; ++i) {
-    const int b = o.body_slots[i];
-    bpos[2 * i] = w.bx[b]; bpos[2 * i + 1] = w.by[b];
-    bvel[2 * i] = w.bvx[b]; bvel[2 * i + 1] = w.bvy[b];
-    bf[2 * i] = w.bfx[b]; bf[2 * i + 1] = w.bfy[b];
-  }
-  write_frame(bodies, "position", w, bpos, {n64(nb), 2}, "m");
-  write_frame(bodies, "angle", w, gather_by<double>(o.body_slots, [&](int b) { return w.bth[b]; }), {n64(nb)}, "rad");
-  write_frame(bodies, "velocity", w, bvel, {n64(nb), 2}, "m s-1");
-  write_frame(bodies, "angular_velocity", w, gather_by<double>(o.body_slots, [&](int b) { return w.bw[b]; }),
-              {n64(nb)}, "rad s-1");
-  write_frame(bodies, "force", w, bf, {n64(nb), 2}, "N");
-  write_frame(bodies, "torque", w, gather_by<double>(o.body_slots, [&](int b) { return w.btq[b]; }), {n64(nb)},
-              "N m");
-  bodies.write("mass", gather_by<double>(o.body_slots, [&](int b) { return w.bm[b]; })).write_attr_vlen("unit", "kg");
-  bodies.write("inertia", gather_by<double>(o.body_slots, [&](int b) { return w.bI[b]; }))
-      .write_attr_vlen("unit", "kg m+2");
-  bodies.write("species", gather_by<std::int32_t>(o.body_slots, [&](int b) { return static_cast<std::int32_t>(w.bkind[b]); }));
-  bodies.write("id", gather_by<std::int32_t>(o.body_slots, [&](int b) { return w.bid[b]; }));
-  bodies.write("pile", gather_by<std::int32_t>(o.body_slots, [&](int b) { return w.bpile[b]; }));
-}
-
-void write_observables(const Group& root, const World& w) {
-  Group obs = root.create_group("observables");
-  const Ledger& L = w.ledger;
-  const std::pair<const char*, double> terms[] = {
-      {"e_pot", L.e_pot},   {"e_kin", L.e_kin},   {"e_strain", L.e_strain}, {"d_visc", L.d_visc},
-      {"d_fric", L.d_fric}, {"w_bnd", L.w_bnd},   {"err_abs", L.err_abs},
-  };
-  for (const auto& [name, v] : terms) write_frame(obs, name, w, {v}, {}, "J");
-  write_frame(obs, "err_rel", w, {L.err_rel}, {}, nullptr);
 }
 
 void write_params_attrs(const Group& g, const SimParams& p) {
@@ -205,15 +76,17 @@ void write_material_table(const Group& g, const World& w) {
   }
 }
 
-void write_parameters(const Group& root, const World& w) {
-  Group p = root.create_group("parameters");
-  write_params_attrs(p.create_group("simulation"), w.params);
-  write_material_table(p.create_group("materials"), w);
-}
+}  // namespace ckpt
 
-void write_module(const Group& root, const World& w, const Order& o, const StageState& st) {
-  Group m = root.create_group("pilebed");
+namespace {
 
+using namespace ckpt;
+using h5::kAny;
+
+// ---- writing ------------------------------------------------------------------------------------------
+
+// Step, time and the flags that say which parts of the state are current.
+void write_counters(const Group& m, const World& w) {
   Group c = m.create_group("counters");
   c.write_attr("step", std::int64_t{w.step});
   c.write_attr("time", w.time);
@@ -222,7 +95,10 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   c.write_attr("forces_valid", std::int32_t{w.forces_valid ? 1 : 0});
   c.write_attr("ledger_set", std::int32_t{w.ledger_set ? 1 : 0});
   c.write_attr("seg_ref_disp", w.seg_ref_disp);
+}
 
+// The energy ledger, its references and the books of retired contacts.
+void write_ledger(const Group& m, const World& w) {
   Group L = m.create_group("ledger");
   const Ledger& l = w.ledger;
   L.write_attr("e_pot", l.e_pot); L.write_attr("e_kin", l.e_kin); L.write_attr("e_strain", l.e_strain);
@@ -233,11 +109,10 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   L.write_attr("retired_w", w.retired_w);
   L.write_attr("ledger_ref_visc", w.ledger_ref_visc); L.write_attr("ledger_ref_fric", w.ledger_ref_fric);
   L.write_attr("ledger_ref_w", w.ledger_ref_w);
+}
 
-  write_params_attrs(m.create_group("params"), w.params);
-  write_material_table(m.create_group("materials"), w);
-
-  const auto& bs = o.body_slots;
+// Every body column, in stable-id order.
+void write_bodies(const Group& m, const World& w, const std::vector<std::int32_t>& bs) {
   Group b = m.create_group("bodies");
   b.write("id", gather_by<std::int32_t>(bs, [&](int s) { return w.bid[s]; }));
   b.write("kind", gather_by<std::uint8_t>(bs, [&](int s) { return static_cast<std::uint8_t>(w.bkind[s]); }));
@@ -249,8 +124,10 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   for (const auto& [name, col] : bcols) b.write(name, gather_by<double>(bs, [&](int s) { return (*col)[s]; }));
   b.write("pile", gather_by<std::int32_t>(bs, [&](int s) { return w.bpile[s]; }));
   b.write("elem_count", gather_by<std::int32_t>(bs, [&](int s) { return w.belemn[s]; }));
+}
 
-  const auto& es = o.elem_slots;
+// Every element column, in file order (each body's elements in local order).
+void write_elements(const Group& m, const World& w, const std::vector<std::int32_t>& es) {
   Group e = m.create_group("elements");
   e.write("id", gather_by<std::int32_t>(es, [&](int k) { return w.eid[k]; }));
   e.write("body", gather_by<std::int32_t>(es, [&](int k) { return w.bid[w.ebody[k]]; }));
@@ -260,7 +137,10 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   e.write("material", gather_by<std::int32_t>(es, [&](int k) { return w.el[k].mat; }));
   e.write("xref", gather_by<double>(es, [&](int k) { return w.xref[k]; }));
   e.write("yref", gather_by<double>(es, [&](int k) { return w.yref[k]; }));
+}
 
+// The wall segments, with their end points in the world frame as lines for the XDMF sidecar.
+void write_segments(const Group& m, const World& w) {
   const std::size_t ns = w.segs.size();
   Group s = m.create_group("segments");
   std::vector<std::int32_t> sid(ns), sbody(ns), smat(ns), spile(ns), cells(2 * ns);
@@ -283,7 +163,10 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   s.write("refx", w.seg_refx); s.write("refy", w.seg_refy);
   s.write("line_points", pts, {n64(2 * ns), 2});
   s.write("line_cells", cells, {n64(ns), 2});
+}
 
+// The fixed planes.
+void write_planes(const Group& m, const World& w) {
   const std::size_t np = w.planes.size();
   Group p = m.create_group("planes");
   std::vector<std::int32_t> pid(np), pmat(np);
@@ -294,8 +177,11 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   }
   p.write("id", pid); p.write("px", px); p.write("py", py); p.write("nx", pnx); p.write("ny", pny);
   p.write("material", pmat);
+}
 
-  // History and books by key; the list itself is rebuilt from xref/yref and refx/refy on reading.
+// History and books by key; the list itself is rebuilt from xref/yref and refx/refy on reading.
+// Returns the group, for the lines that follow the records in it.
+Group write_contact_records(const Group& m, const World& w) {
   const std::vector<ContactRecord> rec = w.contact_records();
   Group k = m.create_group("contacts");
   std::vector<std::uint64_t> keys(rec.size());
@@ -310,9 +196,12 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
     for (std::size_t i = 0; i < rec.size(); ++i) v[i] = rec[i].*member;
     k.write(name, v);
   }
+  return k;
+}
 
-  // Lines of the touching contacts, for the XDMF sidecar (Fig. 9 of the study). Only a valid list
-  // has element slots that mean something.
+// Lines of the touching contacts, for the XDMF sidecar (Fig. 9 of the study). Only a valid list
+// has element slots that mean something.
+void write_contact_lines(const Group& k, const World& w) {
   std::vector<double> lp;
   std::vector<std::int32_t> lc;
   std::vector<std::uint64_t> lkey;
@@ -346,7 +235,10 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   k.write("line_role", lrole);
   k.write("line_force", lf).write_attr_vlen("unit", "N");
   k.write("line_normal_force", lfn).write_attr_vlen("unit", "N");
+}
 
+// The stage's own state: its meta JSON and named series.
+void write_stage(const Group& m, const StageState& st) {
   Group sg = m.create_group("stage");
   sg.write_string("meta", st.meta.dump());
   Group series = sg.create_group("series");
@@ -357,48 +249,26 @@ void write_module(const Group& root, const World& w, const Order& o, const Stage
   }
 }
 
+// The module, group by group (the order the groups are created in is part of the file's bytes).
+void write_module(const Group& root, const World& w, const Order& o, const StageState& st) {
+  Group m = root.create_group("pilebed");
+  write_counters(m, w);
+  write_ledger(m, w);
+  write_params_attrs(m.create_group("params"), w.params);
+  write_material_table(m.create_group("materials"), w);
+  write_bodies(m, w, o.body_slots);
+  write_elements(m, w, o.elem_slots);
+  write_segments(m, w);
+  write_planes(m, w);
+  write_contact_lines(write_contact_records(m, w), w);
+  write_stage(m, st);
+}
+
 // ---- reading ------------------------------------------------------------------------------------------
 
 [[noreturn]] void bad(const Group& g, const std::string& name, const std::string& expected, const std::string& got) {
   const std::string p = g.path() == "/" ? "/" + name : g.path() + "/" + name;
   throw InputError(g.file(), p, expected, got);
-}
-
-Provenance check_header(const h5::File& f, const std::string& path, h5::Seal seal) {
-  if (!f.has_attr("file_type"))
-    throw InputError(path, "/@file_type", "\"" + std::string(kCheckpointFileType) + "\"",
-                     "no such attribute (an HDF5 file, but not a pilebed checkpoint)");
-  Provenance p;
-  p.file_type = f.read_attr_string("file_type");
-  if (p.file_type != kCheckpointFileType)
-    throw InputError(path, "/@file_type", "\"" + std::string(kCheckpointFileType) + "\"", "\"" + p.file_type + "\"");
-  p.schema_version = f.read_attr<std::int32_t>("schema_version");
-  if (p.schema_version > kCheckpointSchemaVersion)
-    throw InputError(path, "/@schema_version", "at most " + std::to_string(kCheckpointSchemaVersion),
-                     std::to_string(p.schema_version) + " (written by a newer pilebed: use that version to read it)");
-  if (p.schema_version < kCheckpointSchemaVersion)
-    throw InputError(path, "/@schema_version", std::to_string(kCheckpointSchemaVersion),
-                     std::to_string(p.schema_version) +
-                         (p.schema_version == 1 ? " (written before restart digests: run the stage that wrote it again "
-                                                  "with this pilebed)"
-                                                : ""));
-  if (seal != h5::Seal::intact)
-    throw InputError(path, "file seal", "the seal pilebed writes in the first 4 KiB of every checkpoint",
-                     "none: the file was not written by pilebed, or its first bytes were overwritten");
-  // The root attributes (and the names of its members) are checked before any of them is used.
-  h5::verify_object(f);
-  p.stage = f.read_attr_string("stage");
-  p.program_version = f.read_attr_string("program_version");
-  p.git_revision = f.read_attr_string("git_revision");
-  p.scene_digest = f.read_attr_string("scene_digest");
-  p.parent_digest = f.read_attr_string("parent_digest");
-  p.seed = f.read_attr<std::uint64_t>("seed");
-  p.threads = f.read_attr<std::int32_t>("threads");
-  p.created = f.read_attr_string("created");
-  const std::int32_t partial = f.read_attr<std::int32_t>("partial");
-  if (partial != 0 && partial != 1) throw InputError(path, "/@partial", "0 or 1", std::to_string(partial));
-  p.partial = partial == 1;
-  return p;
 }
 
 SimParams read_params(const Group& g) {
@@ -645,94 +515,50 @@ StageState read_stage(const Group& m, const std::string& path) {
   return st;
 }
 
-}  // namespace
-
-// ---- public ---------------------------------------------------------------------------------------------
-
-std::string iso8601_utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
-Provenance make_provenance(const std::string& stage, const std::string& scene_digest, const std::string& parent_digest,
-                           std::uint64_t seed) {
-  Provenance p;
-  p.stage = stage;
-  p.program_version = kProgramVersion;
-  p.git_revision = kGitRevision;
-  p.scene_digest = scene_digest;
-  p.parent_digest = parent_digest;
-  p.seed = seed;
-  p.threads = omp_get_max_threads();
-  return p;  // created stays empty: write_checkpoint stamps the time of writing
-}
-
-void write_checkpoint(const std::string& path, const World& w, const Provenance& prov, const StageState& state) {
-  if (prov.stage.empty()) throw Error(path + ": a checkpoint needs a stage name in its provenance");
-  h5::AtomicFile out(path);
-  {
-    const h5::File& f = out.file();
-    write_root_attrs(f, prov);
-    write_h5md_meta(f);
-    const Order o = file_order(w);
-    write_particles(f, w, o);
-    write_observables(f, w);
-    write_parameters(f, w);
-    write_module(f, w, o, state);
-    // Digests last: every object of the module, then the root (its attributes and members).
-    h5::seal_tree(f.open_group("pilebed"));
-    f.write_attr(h5::kDigestAttr, f.content_digest());
-  }
-  out.commit();
-}
-
-Provenance read_provenance(const std::string& path) {
-  const h5::Seal seal = h5::check_seal(path, "/pilebed");
-  const h5::File f = h5::File::open_read(path);
-  return check_header(f, path, seal);
-}
-
-Checkpoint read_checkpoint(const std::string& path, const std::string& expected_stage, bool allow_partial) {
-  // Every byte against the seal before HDF5 reads any (results_schema/checkpoint.md).
-  const h5::Seal seal = h5::check_seal(path, "/pilebed");
-  h5::File f = h5::File::open_read(path);
-  Checkpoint ck;
-  ck.provenance = check_header(f, path, seal);
-  const Provenance& p = ck.provenance;
+// The module group, once the file is the expected stage's, every object of the module matches its
+// content digest, and (unless allowed) it is not a rolling checkpoint.
+Group open_module(const h5::File& f, const std::string& path, const Provenance& p, const std::string& expected_stage,
+                  bool allow_partial) {
   if (!expected_stage.empty() && p.stage != expected_stage)
     throw InputError(path, "/@stage", "a checkpoint of stage '" + expected_stage + "'",
                      "one of stage '" + p.stage + "'");
   const Group m = f.open_group("pilebed");
   // Every byte of the module is checked before one is used (results_schema/checkpoint.md).
   h5::verify_tree(m);
-  const Group counters = m.open_group("counters");
   if (p.partial && !allow_partial)
     throw InputError(path, "/@partial", "a finished '" + p.stage + "' checkpoint",
                      "the rolling checkpoint of an unfinished run (step " +
-                         std::to_string(counters.read_attr<std::int64_t>("step")) +
+                         std::to_string(m.open_group("counters").read_attr<std::int64_t>("step")) +
                          "); finish that run with --resume");
+  return m;
+}
 
-  World& w = ck.world;
-  w.params = read_params(m.open_group("params"));
-  read_materials(m.open_group("materials"), w);
-  read_bodies_and_elements(m, w);
-  read_walls(m, w);
-  const Group k = m.open_group("contacts");
-  const std::vector<ContactRecord> rec = read_contact_records(k);
+// The counters: step, time and rebuilds go to w at once; the flags of the list, the forces and the
+// segments' reference displacement only once the list is restored (restore_list would reset them).
+struct Counters {
+  bool list_valid = false, forces_valid = false;
+  double seg_ref_disp = 0;
+};
 
+Counters read_counters(const Group& counters, World& w) {
   w.step = counters.read_attr<std::int64_t>("step");
   w.time = counters.read_attr<double>("time");
   w.n_rebuilds = counters.read_attr<std::int64_t>("n_rebuilds");
-  const bool list_valid = counters.read_attr<std::int32_t>("list_valid") != 0;
-  const bool forces_valid = counters.read_attr<std::int32_t>("forces_valid") != 0;
+  Counters c;
+  c.list_valid = counters.read_attr<std::int32_t>("list_valid") != 0;
+  c.forces_valid = counters.read_attr<std::int32_t>("forces_valid") != 0;
   w.ledger_set = counters.read_attr<std::int32_t>("ledger_set") != 0;
-  const double seg_ref_disp = counters.read_attr<double>("seg_ref_disp");
+  c.seg_ref_disp = counters.read_attr<double>("seg_ref_disp");
+  return c;
+}
 
-  const Group L = m.open_group("ledger");
+// The ledger and its references go to w at once; the retired books, like the counters' flags, once
+// the list is restored.
+struct Retired {
+  double visc = 0, fric = 0, w = 0;
+};
+
+Retired read_ledger(const Group& L, World& w) {
   Ledger& l = w.ledger;
   l.e_pot = L.read_attr<double>("e_pot"); l.e_kin = L.read_attr<double>("e_kin");
   l.e_strain = L.read_attr<double>("e_strain");
@@ -741,160 +567,90 @@ Checkpoint read_checkpoint(const std::string& path, const std::string& expected_
   l.d_visc = L.read_attr<double>("d_visc"); l.d_fric = L.read_attr<double>("d_fric");
   l.w_bnd = L.read_attr<double>("w_bnd");
   l.err_abs = L.read_attr<double>("err_abs"); l.err_rel = L.read_attr<double>("err_rel");
-  const double rv = L.read_attr<double>("retired_visc"), rf = L.read_attr<double>("retired_fric"),
-               rw = L.read_attr<double>("retired_w");
+  Retired r;
+  r.visc = L.read_attr<double>("retired_visc");
+  r.fric = L.read_attr<double>("retired_fric");
+  r.w = L.read_attr<double>("retired_w");
   w.ledger_ref_visc = L.read_attr<double>("ledger_ref_visc");
   w.ledger_ref_fric = L.read_attr<double>("ledger_ref_fric");
   w.ledger_ref_w = L.read_attr<double>("ledger_ref_w");
+  return r;
+}
 
+// The contact list: rebuilt from the reference positions and given its history by key when it was
+// valid when saved (and then it must hold exactly the saved contacts), else put back as it was.
+void restore_list(World& w, const std::vector<ContactRecord>& rec, const Group& k, bool list_valid,
+                  const std::string& path) {
+  if (!list_valid) {
+    restore_stale_list(w, rec, k);
+    return;
+  }
+  try {
+    restore_contacts(w, rec);
+  } catch (const InputError&) {
+    throw;
+  } catch (const Error& e) {
+    throw InputError(path, "/pilebed/contacts/key", "the contacts of the list rebuilt from the reference positions",
+                     e.what());
+  }
+  if (w.contacts.size() != rec.size())
+    throw InputError(path, "/pilebed/contacts/key",
+                     std::to_string(w.contacts.size()) + " contacts (the list rebuilt from the reference positions)",
+                     std::to_string(rec.size()));
+}
+
+}  // namespace
+
+// ---- public ---------------------------------------------------------------------------------------------
+
+void write_checkpoint(const std::string& path, const World& w, const Provenance& prov, const StageState& state) {
+  if (prov.stage.empty()) throw Error(path + ": a checkpoint needs a stage name in its provenance");
+  h5::AtomicFile out(path);
+  {
+    const h5::File& f = out.file();
+    ckpt::write_root_attrs(f, prov);
+    ckpt::write_h5md_meta(f);
+    const ckpt::Order o = ckpt::file_order(w);
+    ckpt::write_particles(f, w, o);
+    ckpt::write_observables(f, w);
+    ckpt::write_parameters(f, w);
+    write_module(f, w, o, state);
+    // Digests last: every object of the module, then the root (its attributes and members).
+    h5::seal_tree(f.open_group("pilebed"));
+    f.write_attr(h5::kDigestAttr, f.content_digest());
+  }
+  out.commit();
+}
+
+Checkpoint read_checkpoint(const std::string& path, const std::string& expected_stage, bool allow_partial) {
+  // Every byte against the seal before HDF5 reads any (results_schema/checkpoint.md).
+  const h5::Seal seal = h5::check_seal(path, "/pilebed");
+  h5::File f = h5::File::open_read(path);
+  Checkpoint ck;
+  ck.provenance = ckpt::check_header(f, path, seal);
+  const Group m = open_module(f, path, ck.provenance, expected_stage, allow_partial);
+
+  World& w = ck.world;
+  w.params = read_params(m.open_group("params"));
+  read_materials(m.open_group("materials"), w);
+  read_bodies_and_elements(m, w);
+  read_walls(m, w);
+  const Group k = m.open_group("contacts");
+  const std::vector<ContactRecord> rec = read_contact_records(k);
+  const Counters counters = read_counters(m.open_group("counters"), w);
+  const Retired retired = read_ledger(m.open_group("ledger"), w);
   ck.state = read_stage(m, path);
 
   // Everything is read; now make the hot state consistent and the contact list current.
   w.sync_elements();
-  if (list_valid) {
-    try {
-      restore_contacts(w, rec);
-    } catch (const InputError&) {
-      throw;
-    } catch (const Error& e) {
-      throw InputError(path, "/pilebed/contacts/key", "the contacts of the list rebuilt from the reference positions",
-                       e.what());
-    }
-    if (w.contacts.size() != rec.size())
-      throw InputError(path, "/pilebed/contacts/key",
-                       std::to_string(w.contacts.size()) + " contacts (the list rebuilt from the reference positions)",
-                       std::to_string(rec.size()));
-  } else {
-    restore_stale_list(w, rec, k);
-  }
-  w.list_valid = list_valid;
-  w.forces_valid = forces_valid;
-  w.seg_ref_disp = seg_ref_disp;
-  w.retired_visc = rv;
-  w.retired_fric = rf;
-  w.retired_w = rw;
+  restore_list(w, rec, k, counters.list_valid, path);
+  w.list_valid = counters.list_valid;
+  w.forces_valid = counters.forces_valid;
+  w.seg_ref_disp = counters.seg_ref_disp;
+  w.retired_visc = retired.visc;
+  w.retired_fric = retired.fric;
+  w.retired_w = retired.w;
   return ck;
-}
-
-// ---- XDMF -------------------------------------------------------------------------------------------------
-
-std::string xdmf_path_for(const std::string& h5path) {
-  std::filesystem::path p(h5path);
-  p.replace_extension(".xdmf");
-  return p.string();
-}
-
-namespace {
-
-std::string dims_str(const Shape& s) {
-  std::string out;
-  for (std::size_t i = 0; i < s.size(); ++i) out += (i ? " " : "") + std::to_string(s[i]);
-  return out;
-}
-
-// Builds the sidecar text. Indentation: collection 4, grids 6, their parts 8, data items 10+.
-class Xdmf {
- public:
-  explicit Xdmf(std::string h5name) : file_(std::move(h5name)) {}
-  std::string text;
-
-  // A dataset of the checkpoint; t: "f8", "i4" or "u1".
-  std::string hdf(const std::string& path, const Shape& s, const std::string& t, int indent = 10) const {
-    const char* nt = t == "f8" ? "NumberType=\"Float\" Precision=\"8\""
-                     : t == "i4" ? "NumberType=\"Int\" Precision=\"4\""
-                                 : "NumberType=\"UChar\" Precision=\"1\"";
-    return pad(indent) + "<DataItem Dimensions=\"" + dims_str(s) + "\" " + nt + " Format=\"HDF\">" + file_ + ":" +
-           path + "</DataItem>\n";
-  }
-  // The single frame of an H5MD value [1][N][...], selected as an [N][...] array.
-  std::string frame(const std::string& path, const Shape& item) const {
-    Shape full{1};
-    full.insert(full.end(), item.begin(), item.end());
-    std::string start, stride, count;
-    for (std::size_t i = 0; i < full.size(); ++i) {
-      const char* sep = i ? " " : "";
-      start += sep + std::string("0");
-      stride += sep + std::string("1");
-      count += sep + std::to_string(full[i]);
-    }
-    return pad(10) + "<DataItem ItemType=\"HyperSlab\" Dimensions=\"" + dims_str(item) + "\" Type=\"HyperSlab\">\n" +
-           pad(12) + "<DataItem Dimensions=\"3 " + std::to_string(full.size()) + "\" Format=\"XML\">" + start + " " +
-           stride + " " + count + "</DataItem>\n" + hdf(path, full, "f8", 12) + pad(10) + "</DataItem>\n";
-  }
-  void grid(const std::string& name, const std::string& topology, const std::string& geometry) {
-    text += pad(6) + "<Grid Name=\"" + name + "\" GridType=\"Uniform\">\n" + topology + pad(8) +
-            "<Geometry GeometryType=\"XY\">\n" + geometry + pad(8) + "</Geometry>\n";
-  }
-  void attribute(const std::string& name, const char* type, const char* center, const std::string& item) {
-    text += pad(8) + "<Attribute Name=\"" + name + "\" AttributeType=\"" + type + "\" Center=\"" + center + "\">\n" +
-            item + pad(8) + "</Attribute>\n";
-  }
-  void end_grid() { text += pad(6) + "</Grid>\n"; }
-  std::string polyline(const std::string& cells, std::int64_t n) const {
-    return pad(8) + "<Topology TopologyType=\"Polyline\" NumberOfElements=\"" + std::to_string(n) +
-           "\" NodesPerElement=\"2\">\n" + hdf(cells, {n, 2}, "i4") + pad(8) + "</Topology>\n";
-  }
-  static std::string pad(int n) { return std::string(static_cast<std::size_t>(n), ' '); }
-
- private:
-  std::string file_;  // the checkpoint's name, relative to the sidecar
-};
-
-}  // namespace
-
-std::string write_xdmf(const std::string& h5path) {
-  const std::string xpath = xdmf_path_for(h5path);
-  h5::check_output_path(xpath);
-  const h5::Seal seal = h5::check_seal(h5path, "/pilebed");
-  const h5::File f = h5::File::open_read(h5path);
-  check_header(f, h5path, seal);
-  const Group m = f.open_group("pilebed");
-  const double time = m.open_group("counters").read_attr<double>("time");
-  const std::int64_t ne = f.open_group("particles/soil").shape("radius").at(0);
-  const std::int64_t nl = m.open_group("contacts").shape("line_force").at(0);
-  const std::int64_t ns = m.open_group("segments").shape("id").at(0);
-
-  const std::string name = std::filesystem::path(h5path).filename().string();
-  Xdmf x(name);
-  char tbuf[40];
-  std::snprintf(tbuf, sizeof tbuf, "%.17g", time);
-  x.text = "<?xml version=\"1.0\" ?>\n<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n<!-- Written by pilebed from " + name +
-           "; layout: results_schema/checkpoint.md -->\n<Xdmf Version=\"3.0\">\n  <Domain>\n"
-           "    <Grid Name=\"pilebed\" GridType=\"Collection\" CollectionType=\"Spatial\">\n      <Time Value=\"" +
-           std::string(tbuf) + "\"/>\n";
-  if (ne > 0) {
-    x.grid("particles",
-           Xdmf::pad(8) + "<Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" + std::to_string(ne) +
-               "\" NodesPerElement=\"1\"/>\n",
-           x.frame("/particles/soil/position/value", {ne, 2}));
-    x.attribute("velocity", "Vector", "Node", x.frame("/particles/soil/velocity/value", {ne, 2}));
-    x.attribute("radius", "Scalar", "Node", x.hdf("/particles/soil/radius", {ne}, "f8"));
-    x.attribute("material", "Scalar", "Node", x.hdf("/particles/soil/material", {ne}, "i4"));
-    x.attribute("body", "Scalar", "Node", x.hdf("/particles/soil/body", {ne}, "i4"));
-    x.attribute("species", "Scalar", "Node", x.hdf("/particles/soil/species", {ne}, "i4"));
-    x.attribute("id", "Scalar", "Node", x.hdf("/particles/soil/id", {ne}, "i4"));
-    x.end_grid();
-  }
-  if (nl > 0) {
-    x.grid("contact_forces", x.polyline("/pilebed/contacts/line_cells", nl),
-           x.hdf("/pilebed/contacts/line_points", {2 * nl, 2}, "f8"));
-    x.attribute("force", "Scalar", "Cell", x.hdf("/pilebed/contacts/line_force", {nl}, "f8"));
-    x.attribute("normal_force", "Scalar", "Cell", x.hdf("/pilebed/contacts/line_normal_force", {nl}, "f8"));
-    x.attribute("kind", "Scalar", "Cell", x.hdf("/pilebed/contacts/line_kind", {nl}, "u1"));
-    x.attribute("role", "Scalar", "Cell", x.hdf("/pilebed/contacts/line_role", {nl}, "u1"));
-    x.end_grid();
-  }
-  if (ns > 0) {
-    x.grid("walls", x.polyline("/pilebed/segments/line_cells", ns),
-           x.hdf("/pilebed/segments/line_points", {2 * ns, 2}, "f8"));
-    x.attribute("half_thickness", "Scalar", "Cell", x.hdf("/pilebed/segments/half_t", {ns}, "f8"));
-    x.attribute("pile", "Scalar", "Cell", x.hdf("/pilebed/segments/pile", {ns}, "i4"));
-    x.attribute("body", "Scalar", "Cell", x.hdf("/pilebed/segments/body", {ns}, "i4"));
-    x.end_grid();
-  }
-  x.text += "    </Grid>\n  </Domain>\n</Xdmf>\n";
-  h5::write_text_atomic(xpath, x.text);
-  return xpath;
 }
 
 }  // namespace pilebed
