@@ -140,26 +140,18 @@ inline void separated(Contact& c, ContactForce& f, double ks) {
   f = ContactForce{};
 }
 
-// Contact forces: every contact on its own, so threads never share a write.
-// Returns true if some contact exceeded the overlap limit.
-bool compute_forces(World& w, double dt_hist) {
+// Element–element contacts. Returns 1 if one exceeded the overlap limit.
+// Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (40 B) and forces
+// (32 B) and reads two element lines.
+int element_pair_forces(World& w, double dt_hist) {
   const double ratio = w.params.max_overlap_ratio;
   const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
-  const std::int64_t ncs = static_cast<std::int64_t>(w.n_cs);
-  const std::int64_t ncp = static_cast<std::int64_t>(w.n_cp);
   Contact* C = w.contacts.data();
   ContactForce* F = w.cforce.data();
   const ElemHot* E = w.el.data();
   const ContactParams* PT = w.pair_table.data();
   const int nm = w.n_mat;
-  const Segment* S = w.segs.data();
-  const Plane* PL = w.planes.data();
-  const std::int32_t* bslot = w.body_slot.data();
-  const double *bvx = w.bvx.data(), *bvy = w.bvy.data();
   int bad = 0;
-
-  // Per touching element–element pair: ≈70 flops, one sqrt, one division; the
-  // loop streams contacts (40 B) and forces (32 B) and reads two element lines.
 #pragma omp parallel for schedule(static) reduction(| : bad)
   for (std::int64_t k = 0; k < ncc; ++k) {
     Contact& c = C[k];
@@ -192,8 +184,23 @@ bool compute_forces(World& w, double dt_hist) {
     }
     bad |= delta > ratio * std::min(ea.r, eb.r);
   }
+  return bad;
+}
 
-  // Element–wall (capsule) contacts: few, but the same law.
+// Element–wall (capsule) contacts: few, but the same law. Returns 1 if one exceeded the overlap limit.
+int element_segment_forces(World& w, double dt_hist) {
+  const double ratio = w.params.max_overlap_ratio;
+  const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
+  const std::int64_t ncs = static_cast<std::int64_t>(w.n_cs);
+  Contact* C = w.contacts.data();
+  ContactForce* F = w.cforce.data();
+  const ElemHot* E = w.el.data();
+  const ContactParams* PT = w.pair_table.data();
+  const int nm = w.n_mat;
+  const Segment* S = w.segs.data();
+  const std::int32_t* bslot = w.body_slot.data();
+  const double *bvx = w.bvx.data(), *bvy = w.bvy.data();
+  int bad = 0;
 #pragma omp parallel for schedule(static) reduction(| : bad)
   for (std::int64_t q = ncc; q < ncc + ncs; ++q) {
     Contact& c = C[q];
@@ -223,8 +230,22 @@ bool compute_forces(World& w, double dt_hist) {
     c.w_bnd += (F[q].fx * vbx + F[q].fy * vby) * dt_hist;
     bad |= delta > ratio * ea.r;
   }
+  return bad;
+}
 
-  // Element–plane contacts.
+// Element–plane contacts. Returns 1 if one exceeded the overlap limit.
+int element_plane_forces(World& w, double dt_hist) {
+  const double ratio = w.params.max_overlap_ratio;
+  const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
+  const std::int64_t ncs = static_cast<std::int64_t>(w.n_cs);
+  const std::int64_t ncp = static_cast<std::int64_t>(w.n_cp);
+  Contact* C = w.contacts.data();
+  ContactForce* F = w.cforce.data();
+  const ElemHot* E = w.el.data();
+  const ContactParams* PT = w.pair_table.data();
+  const int nm = w.n_mat;
+  const Plane* PL = w.planes.data();
+  int bad = 0;
   for (std::int64_t q = ncc + ncs; q < ncc + ncs + ncp; ++q) {
     Contact& c = C[q];
     const ElemHot& ea = E[c.a];
@@ -243,6 +264,16 @@ bool compute_forces(World& w, double dt_hist) {
     F[q].tb = 0;
     bad |= delta > ratio * ea.r;
   }
+  return bad;
+}
+
+// Contact forces: every contact on its own, so threads never share a write; one parallel loop per kind
+// of contact (their ranges of the list are disjoint). Returns true if some contact exceeded the overlap
+// limit.
+bool compute_forces(World& w, double dt_hist) {
+  int bad = element_pair_forces(w, dt_hist);
+  bad |= element_segment_forces(w, dt_hist);
+  bad |= element_plane_forces(w, dt_hist);
   return bad != 0;
 }
 

@@ -68,21 +68,11 @@ bool both_driven(const World& w, std::int32_t ea, std::int32_t eb) {
   return w.el[ea].driven && w.el[eb].driven;
 }
 
-// Candidate pairs at positions (xs, ys) of the elements and wall translations
-// (sx, sy) per segment. Output: contacts with slots set, keys parallel.
-void build_candidates(const World& w, const std::vector<double>& xs, const std::vector<double>& ys,
-                      const std::vector<double>& segdx, const std::vector<double>& segdy,
-                      std::vector<Contact>& out, std::vector<std::uint64_t>& keys, std::size_t& ncc,
-                      std::size_t& ncs, std::size_t& ncp) {
+// Element–element candidates: for each element, the 3×3 cells; keep partners with a larger slot.
+void pair_candidates(const World& w, const std::vector<double>& xs, const std::vector<double>& ys, const Grid& g,
+                     std::vector<Contact>& out, std::vector<std::uint64_t>& keys) {
   const std::size_t n = w.el.size();
   const double skin = w.params.skin;
-  double rmax = 0;
-  for (const ElemHot& e : w.el) rmax = std::max(rmax, e.r);
-  const double h = std::max(2 * rmax + skin, 1e-6);
-  out.clear(); keys.clear();
-  Grid g = make_grid(xs, ys, h);
-
-  // Element–element: for each element, the 3×3 cells; keep partners with a larger slot.
   for (std::size_t i = 0; i < n; ++i) {
     const int cx = g.cx(xs[i]), cy = g.cy(ys[i]);
     const ElemHot& ei = w.el[i];
@@ -106,9 +96,13 @@ void build_candidates(const World& w, const std::vector<double>& xs, const std::
         }
       }
   }
-  ncc = out.size();
+}
 
-  // Element–segment: cells under each wall's bounding box (grown by the cutoff).
+// Element–segment candidates: cells under each wall's bounding box (grown by the cutoff).
+void segment_candidates(const World& w, const std::vector<double>& xs, const std::vector<double>& ys, const Grid& g,
+                        double rmax, const std::vector<double>& segdx, const std::vector<double>& segdy,
+                        std::vector<Contact>& out, std::vector<std::uint64_t>& keys) {
+  const double skin = w.params.skin;
   for (std::size_t s = 0; s < w.segs.size(); ++s) {
     const Segment& sg = w.segs[s];
     const std::int32_t owner = w.body_slot[sg.body];
@@ -134,9 +128,13 @@ void build_candidates(const World& w, const std::vector<double>& xs, const std::
         }
       }
   }
-  ncs = out.size() - ncc;
+}
 
-  // Element–plane: planes are few; every free element is tested.
+// Element–plane candidates: planes are few; every free element is tested.
+void plane_candidates(const World& w, const std::vector<double>& xs, const std::vector<double>& ys,
+                      std::vector<Contact>& out, std::vector<std::uint64_t>& keys) {
+  const std::size_t n = w.el.size();
+  const double skin = w.params.skin;
   for (std::size_t p = 0; p < w.planes.size(); ++p) {
     const Plane& pl = w.planes[p];
     for (std::size_t i = 0; i < n; ++i) {
@@ -149,6 +147,26 @@ void build_candidates(const World& w, const std::vector<double>& xs, const std::
       keys.push_back(contact_key(w.eid[i], kPlaneIdBase + static_cast<std::uint32_t>(pl.id)));
     }
   }
+}
+
+// Candidate pairs at positions (xs, ys) of the elements and wall translations
+// (sx, sy) per segment. Output: contacts with slots set, keys parallel, in three runs: element pairs
+// (ncc), element–segment (ncs), element–plane (ncp).
+void build_candidates(const World& w, const std::vector<double>& xs, const std::vector<double>& ys,
+                      const std::vector<double>& segdx, const std::vector<double>& segdy,
+                      std::vector<Contact>& out, std::vector<std::uint64_t>& keys, std::size_t& ncc,
+                      std::size_t& ncs, std::size_t& ncp) {
+  const double skin = w.params.skin;
+  double rmax = 0;
+  for (const ElemHot& e : w.el) rmax = std::max(rmax, e.r);
+  const double h = std::max(2 * rmax + skin, 1e-6);
+  out.clear(); keys.clear();
+  Grid g = make_grid(xs, ys, h);
+  pair_candidates(w, xs, ys, g, out, keys);
+  ncc = out.size();
+  segment_candidates(w, xs, ys, g, rmax, segdx, segdy, out, keys);
+  ncs = out.size() - ncc;
+  plane_candidates(w, xs, ys, out, keys);
   ncp = out.size() - ncc - ncs;
 }
 
