@@ -162,11 +162,10 @@ std::vector<TwoDiscTemplate> to_templates(const TemplateColumns& t) {
   return out;
 }
 
-}  // namespace
+// ---- the groups of a shapes file, written (write_shapes) and read (read_shapes) --------------------------
 
-// ---- writing -------------------------------------------------------------------------------------------
-
-void write_shapes(const std::string& path, const ShapeSet& set) {
+// A shape set that can be stored: one outline per fit, with the same ids, and one seed.
+void check_storable(const std::string& path, const ShapeSet& set) {
   const std::size_t n = set.fits.size();
   if (n == 0) throw Error(path + ": a shape set needs at least one grain");
   if (set.outlines.size() != n)
@@ -182,9 +181,10 @@ void write_shapes(const std::string& path, const ShapeSet& set) {
   if (set.options.seed != set.provenance.seed)
     throw Error(path + ": fit seed " + std::to_string(set.options.seed) + " differs from the provenance seed " +
                 std::to_string(set.provenance.seed) + " (the file stores one)");
+}
 
-  h5::AtomicFile af(path);
-  h5::File& f = af.file();
+// The root attributes: what the file is and where it comes from.
+void write_shapes_header(const h5::File& f, const ShapeSet& set) {
   const Provenance& p = set.provenance;
   f.write_attr("file_type", std::string(kShapesFileType));
   f.write_attr("schema_version", std::int32_t{kShapesSchemaVersion});
@@ -196,99 +196,247 @@ void write_shapes(const std::string& path, const ShapeSet& set) {
   f.write_attr("threads", std::int32_t{p.threads});
   f.write_attr("source", set.source);
   f.write_attr("source_digest", set.source_digest);
+}
 
+// The fitted templates: element offsets and radii at unit size.
+void write_templates(const h5::File& f, const ShapeSet& set) {
+  const std::size_t n = set.fits.size();
   const std::int64_t N = i64(n);
-  {
-    std::vector<double> off(4 * n), rad(2 * n);
-    for (std::size_t k = 0; k < n; ++k)
-      for (int e = 0; e < 2; ++e) {
-        off[4 * k + 2 * e] = set.fits[k].tmpl.offset[e].x();
-        off[4 * k + 2 * e + 1] = set.fits[k].tmpl.offset[e].y();
-        rad[2 * k + e] = set.fits[k].tmpl.radius[e];
-      }
-    const Group g = f.create_group("templates");
-    g.write("offset", off, Shape{N, 2, 2});
-    g.write("radius", rad, Shape{N, 2});
-  }
-  {
-    std::vector<std::uint8_t> bytes;
-    std::vector<std::int64_t> off{0};
-    for (const ShapeFit& s : set.fits) {
-      bytes.insert(bytes.end(), s.id.begin(), s.id.end());
-      off.push_back(i64(bytes.size()));
+  std::vector<double> off(4 * n), rad(2 * n);
+  for (std::size_t k = 0; k < n; ++k)
+    for (int e = 0; e < 2; ++e) {
+      off[4 * k + 2 * e] = set.fits[k].tmpl.offset[e].x();
+      off[4 * k + 2 * e + 1] = set.fits[k].tmpl.offset[e].y();
+      rad[2 * k + e] = set.fits[k].tmpl.radius[e];
     }
-    const Group g = f.create_group("grains");
-    g.write("id_utf8", bytes);
-    g.write("id_offset", off);
+  const Group g = f.create_group("templates");
+  g.write("offset", off, Shape{N, 2, 2});
+  g.write("radius", rad, Shape{N, 2});
+}
+
+// The grain ids, as UTF-8 bytes and offsets.
+void write_grains(const h5::File& f, const ShapeSet& set) {
+  std::vector<std::uint8_t> bytes;
+  std::vector<std::int64_t> off{0};
+  for (const ShapeFit& s : set.fits) {
+    bytes.insert(bytes.end(), s.id.begin(), s.id.end());
+    off.push_back(i64(bytes.size()));
   }
-  {
-    const Group g = f.create_group("quality");
-    for (std::size_t i = 0; i < kQualityCount; ++i) {
-      std::vector<double> col(n);
-      for (std::size_t k = 0; k < n; ++k) col[k] = quality_member(set.fits[k].quality, i);
-      g.write(kQualityNames[i], col);
+  const Group g = f.create_group("grains");
+  g.write("id_utf8", bytes);
+  g.write("id_offset", off);
+}
+
+// One column per fit-quality measure.
+void write_quality(const h5::File& f, const ShapeSet& set) {
+  const std::size_t n = set.fits.size();
+  const Group g = f.create_group("quality");
+  for (std::size_t i = 0; i < kQualityCount; ++i) {
+    std::vector<double> col(n);
+    for (std::size_t k = 0; k < n; ++k) col[k] = quality_member(set.fits[k].quality, i);
+    g.write(kQualityNames[i], col);
+  }
+}
+
+// The fits in the outline's frame: frame, discs, the one-disc fit, the evaluations.
+void write_fit(const h5::File& f, const ShapeSet& set) {
+  const std::size_t n = set.fits.size();
+  const std::int64_t N = i64(n);
+  std::vector<double> fc(2 * n), fa(n), fs(n), dc(4 * n), dr(2 * n), oc(2 * n), orad(n);
+  std::vector<std::int64_t> ev(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    const ShapeFit& s = set.fits[k];
+    fc[2 * k] = s.frame.centroid.x(), fc[2 * k + 1] = s.frame.centroid.y();
+    fa[k] = s.frame.angle, fs[k] = s.frame.scale;
+    for (int e = 0; e < 2; ++e) {
+      dc[4 * k + 2 * e] = s.discs[e].c.x(), dc[4 * k + 2 * e + 1] = s.discs[e].c.y();
+      dr[2 * k + e] = s.discs[e].r;
     }
+    oc[2 * k] = s.one_disc.c.x(), oc[2 * k + 1] = s.one_disc.c.y();
+    orad[k] = s.one_disc.r;
+    ev[k] = s.evaluations;
   }
-  {
-    std::vector<double> fc(2 * n), fa(n), fs(n), dc(4 * n), dr(2 * n), oc(2 * n), orad(n);
-    std::vector<std::int64_t> ev(n);
-    for (std::size_t k = 0; k < n; ++k) {
-      const ShapeFit& s = set.fits[k];
-      fc[2 * k] = s.frame.centroid.x(), fc[2 * k + 1] = s.frame.centroid.y();
-      fa[k] = s.frame.angle, fs[k] = s.frame.scale;
-      for (int e = 0; e < 2; ++e) {
-        dc[4 * k + 2 * e] = s.discs[e].c.x(), dc[4 * k + 2 * e + 1] = s.discs[e].c.y();
-        dr[2 * k + e] = s.discs[e].r;
-      }
-      oc[2 * k] = s.one_disc.c.x(), oc[2 * k + 1] = s.one_disc.c.y();
-      orad[k] = s.one_disc.r;
-      ev[k] = s.evaluations;
+  const Group g = f.create_group("fit");
+  g.write("frame_centroid", fc, Shape{N, 2});
+  g.write("frame_angle", fa);
+  g.write("frame_scale", fs);
+  g.write("disc_center", dc, Shape{N, 2, 2});
+  g.write("disc_radius", dr, Shape{N, 2});
+  g.write("one_disc_center", oc, Shape{N, 2});
+  g.write("one_disc_radius", orad);
+  g.write("evaluations", ev);
+}
+
+// The outlines, as points and offsets.
+void write_outlines(const h5::File& f, const ShapeSet& set) {
+  std::vector<double> pts;
+  std::vector<std::int64_t> off{0};
+  for (const Outline& o : set.outlines) {
+    for (const Eigen::Vector2d& x : o.pts) pts.push_back(x.x()), pts.push_back(x.y());
+    off.push_back(i64(pts.size() / 2));
+  }
+  const Group g = f.create_group("outlines");
+  g.write("points", pts, Shape{i64(pts.size() / 2), 2});
+  g.write("offset", off);
+}
+
+// The fitter's options.
+void write_fit_options(const h5::File& f, const ShapeSet& set) {
+  const FitOptions& o = set.options;
+  const Group g = f.create_group("fit_options");
+  g.write_attr("population", std::int32_t{o.population});
+  g.write_attr("max_generations", std::int32_t{o.max_generations});
+  g.write_attr("restarts", std::int32_t{o.restarts});
+  g.write_attr("de_tolerance", o.de_tolerance);
+  g.write_attr("polish_rounds", std::int32_t{o.polish_rounds});
+  g.write_attr("polish_iterations", std::int32_t{o.polish_iterations});
+}
+
+// The outline generator's parameters (only for generated outlines).
+void write_generator(const h5::File& f, const ShapeSet& set) {
+  if (!set.generator) return;
+  const OutlineGenSpec& s = *set.generator;
+  const Group g = f.create_group("generator");
+  g.write_attr("count", std::int32_t{s.count});
+  g.write_attr("vertices", std::int32_t{s.vertices});
+  g.write_attr("max_harmonic", std::int32_t{s.max_harmonic});
+  g.write_attr("r0", s.r0);
+  g.write_attr("d2", s.d2);
+  g.write_attr("d3", s.d3);
+  g.write_attr("d8", s.d8);
+  g.write_attr("decay", s.decay);
+  g.write_attr("spread", s.spread);
+  g.write_attr("seed", std::uint64_t{s.seed});
+}
+
+// The grain ids, into the fits and the outlines.
+void read_grains(const h5::File& f, ShapeSet& set) {
+  const std::size_t n = set.fits.size();
+  const std::int64_t N = i64(n);
+  const Group g = f.open_group("grains");
+  Shape got;
+  const std::vector<std::uint8_t> bytes = g.read<std::uint8_t>("id_utf8", Shape{kAny}, &got);
+  const std::vector<std::int64_t> off = read_offsets(g, "id_offset", N, got[0], 0, "id_utf8");
+  for (std::size_t k = 0; k < n; ++k) {
+    const std::string id(bytes.begin() + off[k], bytes.begin() + off[k + 1]);
+    set.fits[k].id = id;
+    set.outlines[k].id = id;
+  }
+}
+
+// The fit-quality columns, each finite.
+void read_quality(const h5::File& f, ShapeSet& set) {
+  const std::size_t n = set.fits.size();
+  const std::int64_t N = i64(n);
+  const Group g = f.open_group("quality");
+  for (std::size_t i = 0; i < kQualityCount; ++i) {
+    const std::vector<double> col = g.read<double>(kQualityNames[i], Shape{N});
+    require_finite(g, kQualityNames[i], col, 1);
+    for (std::size_t k = 0; k < n; ++k) quality_member(set.fits[k].quality, i) = col[k];
+  }
+}
+
+// The fits in the outline's frame, each value in its range.
+void read_fit(const h5::File& f, ShapeSet& set) {
+  const std::size_t n = set.fits.size();
+  const std::int64_t N = i64(n);
+  const Group g = f.open_group("fit");
+  const auto fc = g.read<double>("frame_centroid", Shape{N, 2});
+  const auto fa = g.read<double>("frame_angle", Shape{N});
+  const auto fs = g.read<double>("frame_scale", Shape{N});
+  const auto dc = g.read<double>("disc_center", Shape{N, 2, 2});
+  const auto dr = g.read<double>("disc_radius", Shape{N, 2});
+  const auto oc = g.read<double>("one_disc_center", Shape{N, 2});
+  const auto orad = g.read<double>("one_disc_radius", Shape{N});
+  const auto ev = g.read<std::int64_t>("evaluations", Shape{N});
+  require_finite(g, "frame_centroid", fc, 2);
+  require_finite(g, "frame_angle", fa, 1);
+  require_positive(g, "frame_scale", fs, 1);
+  for (std::size_t i = 0; i < dc.size(); ++i)
+    if (!std::isfinite(dc[i]))
+      throw InputError(g.file(), dataset_path(g, "disc_center") + index_str3(i), "a finite number", num(dc[i]));
+  require_positive(g, "disc_radius", dr, 2);
+  require_finite(g, "one_disc_center", oc, 2);
+  require_positive(g, "one_disc_radius", orad, 1);
+  for (std::size_t k = 0; k < n; ++k) {
+    ShapeFit& s = set.fits[k];
+    s.frame.centroid = Eigen::Vector2d(fc[2 * k], fc[2 * k + 1]);
+    s.frame.angle = fa[k];
+    s.frame.scale = fs[k];
+    for (int e = 0; e < 2; ++e) {
+      s.discs[e].c = Eigen::Vector2d(dc[4 * k + 2 * e], dc[4 * k + 2 * e + 1]);
+      s.discs[e].r = dr[2 * k + e];
     }
-    const Group g = f.create_group("fit");
-    g.write("frame_centroid", fc, Shape{N, 2});
-    g.write("frame_angle", fa);
-    g.write("frame_scale", fs);
-    g.write("disc_center", dc, Shape{N, 2, 2});
-    g.write("disc_radius", dr, Shape{N, 2});
-    g.write("one_disc_center", oc, Shape{N, 2});
-    g.write("one_disc_radius", orad);
-    g.write("evaluations", ev);
+    s.one_disc.c = Eigen::Vector2d(oc[2 * k], oc[2 * k + 1]);
+    s.one_disc.r = orad[k];
+    if (ev[k] < 0)
+      throw InputError(g.file(), dataset_path(g, "evaluations") + index_str(k, 1), "a count >= 0",
+                       std::to_string(ev[k]));
+    s.evaluations = ev[k];
   }
-  {
-    std::vector<double> pts;
-    std::vector<std::int64_t> off{0};
-    for (const Outline& o : set.outlines) {
-      for (const Eigen::Vector2d& x : o.pts) pts.push_back(x.x()), pts.push_back(x.y());
-      off.push_back(i64(pts.size() / 2));
-    }
-    const Group g = f.create_group("outlines");
-    g.write("points", pts, Shape{i64(pts.size() / 2), 2});
-    g.write("offset", off);
-  }
-  {
-    const FitOptions& o = set.options;
-    const Group g = f.create_group("fit_options");
-    g.write_attr("population", std::int32_t{o.population});
-    g.write_attr("max_generations", std::int32_t{o.max_generations});
-    g.write_attr("restarts", std::int32_t{o.restarts});
-    g.write_attr("de_tolerance", o.de_tolerance);
-    g.write_attr("polish_rounds", std::int32_t{o.polish_rounds});
-    g.write_attr("polish_iterations", std::int32_t{o.polish_iterations});
-  }
-  if (set.generator) {
-    const OutlineGenSpec& s = *set.generator;
-    const Group g = f.create_group("generator");
-    g.write_attr("count", std::int32_t{s.count});
-    g.write_attr("vertices", std::int32_t{s.vertices});
-    g.write_attr("max_harmonic", std::int32_t{s.max_harmonic});
-    g.write_attr("r0", s.r0);
-    g.write_attr("d2", s.d2);
-    g.write_attr("d3", s.d3);
-    g.write_attr("d8", s.d8);
-    g.write_attr("decay", s.decay);
-    g.write_attr("spread", s.spread);
-    g.write_attr("seed", std::uint64_t{s.seed});
-  }
+}
+
+// The outline points, at least three per grain.
+void read_outlines(const h5::File& f, ShapeSet& set) {
+  const std::size_t n = set.fits.size();
+  const std::int64_t N = i64(n);
+  const Group g = f.open_group("outlines");
+  Shape got;
+  const std::vector<double> pts = g.read<double>("points", Shape{kAny, 2}, &got);
+  require_finite(g, "points", pts, 2);
+  const std::vector<std::int64_t> off = read_offsets(g, "offset", N, got[0], 3, "points");
+  for (std::size_t k = 0; k < n; ++k)
+    for (std::int64_t i = off[k]; i < off[k + 1]; ++i)
+      set.outlines[k].pts.emplace_back(pts[2 * i], pts[2 * i + 1]);
+}
+
+// The fitter's options (the seed is the file's).
+void read_fit_options(const h5::File& f, ShapeSet& set) {
+  const Group g = f.open_group("fit_options");
+  FitOptions& o = set.options;
+  o.seed = set.provenance.seed;
+  o.population = g.read_attr<std::int32_t>("population");
+  o.max_generations = g.read_attr<std::int32_t>("max_generations");
+  o.restarts = g.read_attr<std::int32_t>("restarts");
+  o.de_tolerance = g.read_attr<double>("de_tolerance");
+  o.polish_rounds = g.read_attr<std::int32_t>("polish_rounds");
+  o.polish_iterations = g.read_attr<std::int32_t>("polish_iterations");
+}
+
+// The outline generator's parameters, if the file has them.
+void read_generator(const h5::File& f, ShapeSet& set) {
+  if (!f.exists("generator")) return;
+  const Group g = f.open_group("generator");
+  OutlineGenSpec s;
+  s.count = g.read_attr<std::int32_t>("count");
+  s.vertices = g.read_attr<std::int32_t>("vertices");
+  s.max_harmonic = g.read_attr<std::int32_t>("max_harmonic");
+  s.r0 = g.read_attr<double>("r0");
+  s.d2 = g.read_attr<double>("d2");
+  s.d3 = g.read_attr<double>("d3");
+  s.d8 = g.read_attr<double>("d8");
+  s.decay = g.read_attr<double>("decay");
+  s.spread = g.read_attr<double>("spread");
+  s.seed = g.read_attr<std::uint64_t>("seed");
+  set.generator = s;
+}
+
+}  // namespace
+
+// ---- writing -------------------------------------------------------------------------------------------
+
+void write_shapes(const std::string& path, const ShapeSet& set) {
+  check_storable(path, set);
+  h5::AtomicFile af(path);
+  h5::File& f = af.file();
+  write_shapes_header(f, set);
+  write_templates(f, set);
+  write_grains(f, set);
+  write_quality(f, set);
+  write_fit(f, set);
+  write_outlines(f, set);
+  write_fit_options(f, set);
+  write_generator(f, set);
   h5::seal_tree(f);
   af.commit();
 }
@@ -318,97 +466,12 @@ ShapeSet read_shapes(const std::string& path) {
   set.outlines.resize(n);
   for (std::size_t k = 0; k < n; ++k) set.fits[k].tmpl = tmpl[k];
 
-  {
-    const Group g = f.open_group("grains");
-    Shape got;
-    const std::vector<std::uint8_t> bytes = g.read<std::uint8_t>("id_utf8", Shape{kAny}, &got);
-    const std::vector<std::int64_t> off = read_offsets(g, "id_offset", N, got[0], 0, "id_utf8");
-    for (std::size_t k = 0; k < n; ++k) {
-      const std::string id(bytes.begin() + off[k], bytes.begin() + off[k + 1]);
-      set.fits[k].id = id;
-      set.outlines[k].id = id;
-    }
-  }
-  {
-    const Group g = f.open_group("quality");
-    for (std::size_t i = 0; i < kQualityCount; ++i) {
-      const std::vector<double> col = g.read<double>(kQualityNames[i], Shape{N});
-      require_finite(g, kQualityNames[i], col, 1);
-      for (std::size_t k = 0; k < n; ++k) quality_member(set.fits[k].quality, i) = col[k];
-    }
-  }
-  {
-    const Group g = f.open_group("fit");
-    const auto fc = g.read<double>("frame_centroid", Shape{N, 2});
-    const auto fa = g.read<double>("frame_angle", Shape{N});
-    const auto fs = g.read<double>("frame_scale", Shape{N});
-    const auto dc = g.read<double>("disc_center", Shape{N, 2, 2});
-    const auto dr = g.read<double>("disc_radius", Shape{N, 2});
-    const auto oc = g.read<double>("one_disc_center", Shape{N, 2});
-    const auto orad = g.read<double>("one_disc_radius", Shape{N});
-    const auto ev = g.read<std::int64_t>("evaluations", Shape{N});
-    require_finite(g, "frame_centroid", fc, 2);
-    require_finite(g, "frame_angle", fa, 1);
-    require_positive(g, "frame_scale", fs, 1);
-    for (std::size_t i = 0; i < dc.size(); ++i)
-      if (!std::isfinite(dc[i]))
-        throw InputError(g.file(), dataset_path(g, "disc_center") + index_str3(i), "a finite number", num(dc[i]));
-    require_positive(g, "disc_radius", dr, 2);
-    require_finite(g, "one_disc_center", oc, 2);
-    require_positive(g, "one_disc_radius", orad, 1);
-    for (std::size_t k = 0; k < n; ++k) {
-      ShapeFit& s = set.fits[k];
-      s.frame.centroid = Eigen::Vector2d(fc[2 * k], fc[2 * k + 1]);
-      s.frame.angle = fa[k];
-      s.frame.scale = fs[k];
-      for (int e = 0; e < 2; ++e) {
-        s.discs[e].c = Eigen::Vector2d(dc[4 * k + 2 * e], dc[4 * k + 2 * e + 1]);
-        s.discs[e].r = dr[2 * k + e];
-      }
-      s.one_disc.c = Eigen::Vector2d(oc[2 * k], oc[2 * k + 1]);
-      s.one_disc.r = orad[k];
-      if (ev[k] < 0)
-        throw InputError(g.file(), dataset_path(g, "evaluations") + index_str(k, 1), "a count >= 0",
-                         std::to_string(ev[k]));
-      s.evaluations = ev[k];
-    }
-  }
-  {
-    const Group g = f.open_group("outlines");
-    Shape got;
-    const std::vector<double> pts = g.read<double>("points", Shape{kAny, 2}, &got);
-    require_finite(g, "points", pts, 2);
-    const std::vector<std::int64_t> off = read_offsets(g, "offset", N, got[0], 3, "points");
-    for (std::size_t k = 0; k < n; ++k)
-      for (std::int64_t i = off[k]; i < off[k + 1]; ++i)
-        set.outlines[k].pts.emplace_back(pts[2 * i], pts[2 * i + 1]);
-  }
-  {
-    const Group g = f.open_group("fit_options");
-    FitOptions& o = set.options;
-    o.seed = set.provenance.seed;
-    o.population = g.read_attr<std::int32_t>("population");
-    o.max_generations = g.read_attr<std::int32_t>("max_generations");
-    o.restarts = g.read_attr<std::int32_t>("restarts");
-    o.de_tolerance = g.read_attr<double>("de_tolerance");
-    o.polish_rounds = g.read_attr<std::int32_t>("polish_rounds");
-    o.polish_iterations = g.read_attr<std::int32_t>("polish_iterations");
-  }
-  if (f.exists("generator")) {
-    const Group g = f.open_group("generator");
-    OutlineGenSpec s;
-    s.count = g.read_attr<std::int32_t>("count");
-    s.vertices = g.read_attr<std::int32_t>("vertices");
-    s.max_harmonic = g.read_attr<std::int32_t>("max_harmonic");
-    s.r0 = g.read_attr<double>("r0");
-    s.d2 = g.read_attr<double>("d2");
-    s.d3 = g.read_attr<double>("d3");
-    s.d8 = g.read_attr<double>("d8");
-    s.decay = g.read_attr<double>("decay");
-    s.spread = g.read_attr<double>("spread");
-    s.seed = g.read_attr<std::uint64_t>("seed");
-    set.generator = s;
-  }
+  read_grains(f, set);
+  read_quality(f, set);
+  read_fit(f, set);
+  read_outlines(f, set);
+  read_fit_options(f, set);
+  read_generator(f, set);
   return set;
 }
 

@@ -96,6 +96,118 @@ inline void book_wall(const World& w, const std::vector<PipeGeo>& geo,
 
 }  // namespace
 
+// ---- the steps of measure_all ------------------------------------------------------------------------------
+
+namespace {
+
+// Per body slot: the pipe whose "above" set A holds it (-1: none), whether it is plug, whether it is a
+// pipe itself (element walls).
+struct BodyRoles {
+  std::vector<int> above;
+  std::vector<char> is_plug, is_pipe;
+};
+
+// Each body's role; the weight W and the count of the soil inside each pipe, in stable-id order.
+BodyRoles classify_bodies(const World& w, const PileLayout& L, const std::vector<PipeGeo>& geo,
+                          const std::vector<int>& pm, std::vector<PileForces>& out) {
+  const std::size_t np = L.pipes.size(), nb = w.n_bodies();
+  BodyRoles r;
+  r.above.assign(nb, -1);
+  r.is_plug.assign(nb, 0);
+  r.is_pipe.assign(nb, 0);
+  for (const Pipe& p : L.pipes) r.is_pipe[w.body_slot[p.body]] = 1;
+  const double g = -w.params.gy;  // weight = m·g, upward resistance positive for gravity along −y
+  for (std::size_t id = 0; id < nb; ++id) {
+    const int b = w.body_slot[id];
+    if (w.bkind[b] == BodyKind::Dynamic) {
+      for (std::size_t i = 0; i < np; ++i)
+        if (inside_pipe(geo[i], w.bx[b], w.by[b], geo[i].top)) {
+          r.above[b] = static_cast<int>(i);
+          out[i].w += w.bm[b] * g;
+          ++out[i].n_inside;
+          break;
+        }
+    } else if (w.bkind[b] == BodyKind::Kinematic && w.belemn[b] > 0 && !r.is_pipe[b]) {
+      const int i = lookup(pm, w.bpile[b]);
+      if (i >= 0) { r.above[b] = i; r.is_plug[b] = 1; }
+    }
+  }
+  return r;
+}
+
+// Plug length: the soil column's top across the inside (columns as measure_surface draws them).
+void plug_lengths(const World& w, const std::vector<PipeGeo>& geo, const BodyRoles& r, std::vector<PileForces>& out) {
+  const std::size_t np = geo.size(), nb = w.n_bodies();
+  double rmax = 0;
+  for (std::size_t k = 0; k < w.n_elements(); ++k)
+    if (w.bkind[w.ebody[k]] == BodyKind::Dynamic) rmax = std::max(rmax, w.el[k].r);
+  for (std::size_t i = 0; i < np; ++i) {
+    if (out[i].n_inside == 0 || !(rmax > 0)) continue;
+    const double width = geo[i].xr - geo[i].xl;
+    const int n = std::max(1, static_cast<int>(std::floor(width / (4 * rmax))));
+    std::vector<double> top(n, -std::numeric_limits<double>::infinity());
+    for (std::size_t id = 0; id < nb; ++id) {
+      const int b = w.body_slot[id];
+      if (r.above[b] != static_cast<int>(i) || r.is_plug[b]) continue;
+      for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
+        double x, y;
+        elem_xy(w, k, x, y);
+        const int c = std::clamp(static_cast<int>(std::floor((x - geo[i].xl) / width * n)), 0, n - 1);
+        top[c] = std::max(top[c], y + w.el[k].r);
+      }
+    }
+    double sum = 0;
+    int m = 0;
+    for (double t : top)
+      if (std::isfinite(t)) { sum += t; ++m; }
+    out[i].plug_length = m ? sum / m - geo[i].tip : 0.0;
+  }
+}
+
+// Ring and core: the force a soil–soil contact carries across the lines of each tip's window.
+void book_ring_core(const PileLayout& L, const std::vector<PipeGeo>& geo, const ElemHot& ea, const ElemHot& eb,
+                    const ContactForce& f, std::vector<PileForces>& out) {
+  const double ylo = std::min(ea.y, eb.y), yhi = std::max(ea.y, eb.y);
+  if (!(yhi > ylo)) return;
+  double cx = 0;
+  bool have_cx = false;
+  for (std::size_t i = 0; i < geo.size(); ++i) {
+    const double h = L.ring_window;
+    const double lo = std::max(ylo, geo[i].tip - h), hi = std::min(yhi, geo[i].tip);
+    if (!(hi > lo)) continue;
+    if (!have_cx) {
+      const double dx = eb.x - ea.x, dy = eb.y - ea.y, d = std::hypot(dx, dy);
+      const double arm = ea.r - 0.5 * (ea.r + eb.r - d);
+      cx = ea.x + arm * dx / d;
+      have_cx = true;
+    }
+    const Pipe& p = L.pipes[i];
+    const double ax = std::fabs(cx - geo[i].axis);
+    const double inner = 0.5 * p.diameter - p.thickness - L.ring_margin;
+    if (ax > 0.5 * p.diameter + L.ring_margin) continue;
+    const double carried = (ea.y > eb.y ? f.fy : -f.fy) * ((hi - lo) / h);
+    (ax < inner ? out[i].core : out[i].ring) += carried;
+  }
+}
+
+// A touching contact between two elements of which neither is a pipe's: R_s_direct across a tip plane,
+// the frozen plug's R_plug, and the ring/core share below each tip.
+void book_soil_contact(const World& w, const PileLayout& L, const std::vector<PipeGeo>& geo, const BodyRoles& r,
+                       const Contact& c, const ContactForce& f, std::vector<PileForces>& out) {
+  const int ba = w.ebody[c.a], bb = w.ebody[c.b];
+  const int pa = r.above[ba], pb = r.above[bb];
+  // f acts on a, −f on b (Newton III, engine.cpp gather).
+  if (pa != pb) {
+    if (pa >= 0 && w.by[bb] <= geo[pa].tip) out[pa].r_s_direct += f.fy;
+    if (pb >= 0 && w.by[ba] <= geo[pb].tip) out[pb].r_s_direct -= f.fy;
+  }
+  if (r.is_plug[ba] && w.bkind[bb] == BodyKind::Dynamic) out[pa].r_plug += f.fy;
+  if (r.is_plug[bb] && w.bkind[ba] == BodyKind::Dynamic) out[pb].r_plug -= f.fy;
+  book_ring_core(L, geo, w.el[c.a], w.el[c.b], f, out);
+}
+
+}  // namespace
+
 std::vector<PileForces> measure_all(const World& w, const PileLayout& L) {
   const std::size_t np = L.pipes.size();
   std::vector<PileForces> out(np);
@@ -106,57 +218,11 @@ std::vector<PileForces> measure_all(const World& w, const PileLayout& L) {
     out[i].tip_y = geo[i].tip;
   }
   const std::vector<int> pm = pipe_of_pile(L);
-  const std::size_t nb = w.n_bodies();
-  // Per body slot: the pipe whose "above" set A holds it (-1: none), whether it is plug, whether it is
-  // a pipe itself (element walls).
-  std::vector<int> above(nb, -1);
-  std::vector<char> is_plug(nb, 0), is_pipe(nb, 0);
-  for (const Pipe& p : L.pipes) is_pipe[w.body_slot[p.body]] = 1;
-  const double g = -w.params.gy;  // weight = m·g, upward resistance positive for gravity along −y
-  for (std::size_t id = 0; id < nb; ++id) {
-    const int b = w.body_slot[id];
-    if (w.bkind[b] == BodyKind::Dynamic) {
-      for (std::size_t i = 0; i < np; ++i)
-        if (inside_pipe(geo[i], w.bx[b], w.by[b], geo[i].top)) {
-          above[b] = static_cast<int>(i);
-          out[i].w += w.bm[b] * g;
-          ++out[i].n_inside;
-          break;
-        }
-    } else if (w.bkind[b] == BodyKind::Kinematic && w.belemn[b] > 0 && !is_pipe[b]) {
-      const int i = lookup(pm, w.bpile[b]);
-      if (i >= 0) { above[b] = i; is_plug[b] = 1; }
-    }
-  }
+  const BodyRoles roles = classify_bodies(w, L, geo, pm, out);
+  plug_lengths(w, geo, roles, out);
 
-  // Plug length: the soil column's top across the inside (columns as measure_surface draws them).
-  {
-    double rmax = 0;
-    for (std::size_t k = 0; k < w.n_elements(); ++k)
-      if (w.bkind[w.ebody[k]] == BodyKind::Dynamic) rmax = std::max(rmax, w.el[k].r);
-    for (std::size_t i = 0; i < np; ++i) {
-      if (out[i].n_inside == 0 || !(rmax > 0)) continue;
-      const double width = geo[i].xr - geo[i].xl;
-      const int n = std::max(1, static_cast<int>(std::floor(width / (4 * rmax))));
-      std::vector<double> top(n, -std::numeric_limits<double>::infinity());
-      for (std::size_t id = 0; id < nb; ++id) {
-        const int b = w.body_slot[id];
-        if (above[b] != static_cast<int>(i) || is_plug[b]) continue;
-        for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
-          double x, y;
-          elem_xy(w, k, x, y);
-          const int c = std::clamp(static_cast<int>(std::floor((x - geo[i].xl) / width * n)), 0, n - 1);
-          top[c] = std::max(top[c], y + w.el[k].r);
-        }
-      }
-      double sum = 0;
-      int m = 0;
-      for (double t : top)
-        if (std::isfinite(t)) { sum += t; ++m; }
-      out[i].plug_length = m ? sum / m - geo[i].tip : 0.0;
-    }
-  }
-
+  // One pass over the contacts in key order: element–element contacts with a pipe side and element–
+  // segment contacts are wall contacts, booked by role; the other touching element pairs are soil.
   const std::size_t ncc = w.n_cc, ncs = w.n_cs;
   for (const std::int32_t k : w.corder) {
     const std::size_t kk = static_cast<std::size_t>(k);
@@ -165,47 +231,15 @@ std::vector<PileForces> measure_all(const World& w, const PileLayout& L) {
     if (kk < ncc) {
       // A contact that does not touch holds a zero force (the engine clears it on separation).
       if (f.fx == 0 && f.fy == 0) continue;
-      const int ba = w.ebody[c.a], bb = w.ebody[c.b];
-      if (is_pipe[ba] || is_pipe[bb]) {
+      if (roles.is_pipe[w.ebody[c.a]] || roles.is_pipe[w.ebody[c.b]]) {
         const WallHit h = wall_hit(w, L, pm, geo, kk);
-        if (h.pipe >= 0) book_wall(w, geo, above, h, out[static_cast<std::size_t>(h.pipe)]);
+        if (h.pipe >= 0) book_wall(w, geo, roles.above, h, out[static_cast<std::size_t>(h.pipe)]);
         continue;
       }
-      const int pa = above[ba], pb = above[bb];
-      // f acts on a, −f on b (Newton III, engine.cpp gather).
-      if (pa != pb) {
-        if (pa >= 0 && w.by[bb] <= geo[pa].tip) out[pa].r_s_direct += f.fy;
-        if (pb >= 0 && w.by[ba] <= geo[pb].tip) out[pb].r_s_direct -= f.fy;
-      }
-      if (is_plug[ba] && w.bkind[bb] == BodyKind::Dynamic) out[pa].r_plug += f.fy;
-      if (is_plug[bb] && w.bkind[ba] == BodyKind::Dynamic) out[pb].r_plug -= f.fy;
-      // Ring and core: the force this contact carries across the lines of each tip's window.
-      const ElemHot& ea = w.el[c.a];
-      const ElemHot& eb = w.el[c.b];
-      const double ylo = std::min(ea.y, eb.y), yhi = std::max(ea.y, eb.y);
-      if (!(yhi > ylo)) continue;
-      double cx = 0;
-      bool have_cx = false;
-      for (std::size_t i = 0; i < np; ++i) {
-        const double h = L.ring_window;
-        const double lo = std::max(ylo, geo[i].tip - h), hi = std::min(yhi, geo[i].tip);
-        if (!(hi > lo)) continue;
-        if (!have_cx) {
-          const double dx = eb.x - ea.x, dy = eb.y - ea.y, d = std::hypot(dx, dy);
-          const double arm = ea.r - 0.5 * (ea.r + eb.r - d);
-          cx = ea.x + arm * dx / d;
-          have_cx = true;
-        }
-        const Pipe& p = L.pipes[i];
-        const double ax = std::fabs(cx - geo[i].axis);
-        const double inner = 0.5 * p.diameter - p.thickness - L.ring_margin;
-        if (ax > 0.5 * p.diameter + L.ring_margin) continue;
-        const double carried = (ea.y > eb.y ? f.fy : -f.fy) * ((hi - lo) / h);
-        (ax < inner ? out[i].core : out[i].ring) += carried;
-      }
+      book_soil_contact(w, L, geo, roles, c, f, out);
     } else if (kk < ncc + ncs) {
       const WallHit h = wall_hit(w, L, pm, geo, kk);
-      if (h.pipe >= 0) book_wall(w, geo, above, h, out[static_cast<std::size_t>(h.pipe)]);
+      if (h.pipe >= 0) book_wall(w, geo, roles.above, h, out[static_cast<std::size_t>(h.pipe)]);
     }
   }
   for (PileForces& o : out) {

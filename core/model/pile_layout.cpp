@@ -335,6 +335,63 @@ struct JsonReader {
     return j[key].get<std::string>();
   }
 };
+
+// One pipe of a layout, as written (keys of the element wall model only where the pipe has them).
+Pipe read_pipe(const JsonReader& r, const json& q, const std::string& at) {
+  const std::string& file = r.file;
+  const std::string& where = r.where;
+  Pipe p;
+  p.pile = static_cast<int>(r.integer(q, "pile", at));
+  p.role = pipe_role_from(r.text(q, "role", at), file, where + at + "role");
+  p.x = r.number(q, "x", at);
+  p.diameter = r.number(q, "diameter", at);
+  p.thickness = r.number(q, "thickness", at);
+  p.length = r.number(q, "length", at);
+  p.body = static_cast<int>(r.integer(q, "body", at));
+  p.seg_left = static_cast<int>(r.integer(q, "seg_left", at));
+  p.seg_right = static_cast<int>(r.integer(q, "seg_right", at));
+  if (q.contains("elements")) {
+    if (!q["elements"].is_boolean()) throw InputError(file, where + at + "elements", "true or false");
+    p.elements = q["elements"].get<bool>();
+    p.elem_radius = r.number(q, "elem_radius", at);
+    p.elem_pitch = r.number(q, "elem_pitch", at);
+    p.tip_elements = static_cast<int>(r.integer(q, "tip_elements", at));
+    p.elem_left = static_cast<int>(r.integer(q, "elem_left", at));
+    p.elem_right = static_cast<int>(r.integer(q, "elem_right", at));
+    p.n_wall = static_cast<int>(r.integer(q, "n_wall", at));
+  }
+  return p;
+}
+
+// A pipe read back must be the world's: its kinematic body, its walls (segments or the two rows of
+// elements), in the ranges a pipe can have.
+void check_pipe(const Pipe& p, const World& w, const std::string& file, const std::string& where, const std::string& at) {
+  if (p.pile < 0) throw InputError(file, where + at + "pile", "an index >= 0", std::to_string(p.pile));
+  if (!(p.diameter > 2 * p.thickness && p.thickness > 0 && p.length > 0))
+    throw InputError(file, where + at + "diameter", "a pipe with 0 < 2 thickness < diameter and length > 0");
+  if (p.body < 0 || static_cast<std::size_t>(p.body) >= w.n_bodies() ||
+      w.bkind[w.body_slot[p.body]] != BodyKind::Kinematic || w.bpile[w.body_slot[p.body]] != p.pile)
+    throw InputError(file, where + at + "body", "the stable id of a kinematic body of pile " + std::to_string(p.pile),
+                     std::to_string(p.body));
+  if (p.elements) {
+    // Both walls' elements: consecutive ids owned by the pipe's body, n_wall each.
+    const int b = w.body_slot[p.body];
+    const long long first = p.elem_left, n = p.n_wall;
+    bool ok = n >= 1 && p.elem_right == first + n && p.elem_radius > 0 && p.elem_pitch > 0 && p.tip_elements >= 1 &&
+              first >= 0 && first + 2 * n <= static_cast<long long>(w.n_elements()) && w.belemn[b] == 2 * n;
+    for (long long id = first; ok && id < first + 2 * n; ++id) ok = w.ebody[w.elem_slot[id]] == b;
+    if (!ok)
+      throw InputError(file, where + at + "elem_left/elem_right/n_wall",
+                       "the consecutive element ids of the two walls of body " + std::to_string(p.body));
+  } else {
+    for (int sid : {p.seg_left, p.seg_right})
+      if (sid < 0 || static_cast<std::size_t>(sid) >= w.segs.size() || w.segs[sid].body != p.body ||
+          w.segs[sid].pile != p.pile)
+        throw InputError(file, where + at + "seg_left/seg_right", "ids of the walls of body " + std::to_string(p.body),
+                         std::to_string(sid));
+  }
+}
+
 }  // namespace
 
 PileLayout layout_from_json(const json& j, const World& w, const std::string& file, const std::string& where) {
@@ -368,52 +425,9 @@ PileLayout layout_from_json(const json& j, const World& w, const std::string& fi
   if (!j.contains("pipes") || !j["pipes"].is_array() || j["pipes"].empty())
     throw InputError(file, where + ".pipes", "a non-empty array");
   for (std::size_t i = 0; i < j["pipes"].size(); ++i) {
-    const json& q = j["pipes"][i];
     const std::string at = ".pipes[" + std::to_string(i) + "].";
-    Pipe p;
-    p.pile = static_cast<int>(r.integer(q, "pile", at));
-    p.role = pipe_role_from(r.text(q, "role", at), file, where + at + "role");
-    p.x = r.number(q, "x", at);
-    p.diameter = r.number(q, "diameter", at);
-    p.thickness = r.number(q, "thickness", at);
-    p.length = r.number(q, "length", at);
-    p.body = static_cast<int>(r.integer(q, "body", at));
-    p.seg_left = static_cast<int>(r.integer(q, "seg_left", at));
-    p.seg_right = static_cast<int>(r.integer(q, "seg_right", at));
-    if (q.contains("elements")) {
-      if (!q["elements"].is_boolean()) throw InputError(file, where + at + "elements", "true or false");
-      p.elements = q["elements"].get<bool>();
-      p.elem_radius = r.number(q, "elem_radius", at);
-      p.elem_pitch = r.number(q, "elem_pitch", at);
-      p.tip_elements = static_cast<int>(r.integer(q, "tip_elements", at));
-      p.elem_left = static_cast<int>(r.integer(q, "elem_left", at));
-      p.elem_right = static_cast<int>(r.integer(q, "elem_right", at));
-      p.n_wall = static_cast<int>(r.integer(q, "n_wall", at));
-    }
-    if (p.pile < 0) throw InputError(file, where + at + "pile", "an index >= 0", std::to_string(p.pile));
-    if (!(p.diameter > 2 * p.thickness && p.thickness > 0 && p.length > 0))
-      throw InputError(file, where + at + "diameter", "a pipe with 0 < 2 thickness < diameter and length > 0");
-    if (p.body < 0 || static_cast<std::size_t>(p.body) >= w.n_bodies() ||
-        w.bkind[w.body_slot[p.body]] != BodyKind::Kinematic || w.bpile[w.body_slot[p.body]] != p.pile)
-      throw InputError(file, where + at + "body", "the stable id of a kinematic body of pile " + std::to_string(p.pile),
-                       std::to_string(p.body));
-    if (p.elements) {
-      // Both walls' elements: consecutive ids owned by the pipe's body, n_wall each.
-      const int b = w.body_slot[p.body];
-      const long long first = p.elem_left, n = p.n_wall;
-      bool ok = n >= 1 && p.elem_right == first + n && p.elem_radius > 0 && p.elem_pitch > 0 && p.tip_elements >= 1 &&
-                first >= 0 && first + 2 * n <= static_cast<long long>(w.n_elements()) && w.belemn[b] == 2 * n;
-      for (long long id = first; ok && id < first + 2 * n; ++id) ok = w.ebody[w.elem_slot[id]] == b;
-      if (!ok)
-        throw InputError(file, where + at + "elem_left/elem_right/n_wall",
-                         "the consecutive element ids of the two walls of body " + std::to_string(p.body));
-    } else {
-      for (int sid : {p.seg_left, p.seg_right})
-        if (sid < 0 || static_cast<std::size_t>(sid) >= w.segs.size() || w.segs[sid].body != p.body ||
-            w.segs[sid].pile != p.pile)
-          throw InputError(file, where + at + "seg_left/seg_right", "ids of the walls of body " + std::to_string(p.body),
-                           std::to_string(sid));
-    }
+    const Pipe p = read_pipe(r, j["pipes"][i], at);
+    check_pipe(p, w, file, where, at);
     for (const Pipe& o : L.pipes)
       if (o.pile == p.pile) throw InputError(file, where + at + "pile", "pile indices that differ", std::to_string(p.pile));
     L.pipes.push_back(p);

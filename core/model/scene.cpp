@@ -86,13 +86,9 @@ void apply_override(json& j, const std::string& file, const std::string& ov) {
 
 namespace {
 
-Scene read_scene(const json& j0, const std::string& file, const std::vector<std::string>& overrides) {
-  json j = j0;
-  if (!j.is_object()) throw InputError(file, "scene", "a JSON object");
-  for (const std::string& ov : overrides) apply_override(j, file, ov);
-  Scene s;
-  s.source = file;
-  Reader r{file, j};
+// The top-level fields: name, seed, gravity, skin, and the materials object kept as JSON (scene_material_table
+// reads it).
+void read_top(const Reader& r, const json& j, const std::string& file, Scene& s) {
   r.only(j, "", {"name", "seed", "gravity", "skin", "materials", "chamber", "particles", "deposit", "pile", "cure", "load", "description"});
   r.field(j, "", "name", s.name);
   if (j.contains("seed")) {
@@ -106,79 +102,87 @@ Scene read_scene(const json& j0, const std::string& file, const std::vector<std:
     if (!j["materials"].is_object()) throw InputError(file, "materials", "an object", j["materials"].dump());
     s.materials = j["materials"];
   }
-  {
-    const json& c = r.section("chamber");
-    r.only(c, "chamber", {"width", "bearing_thickness", "surface_thickness", "boundary_radius", "wall_height"});
-    r.field(c, "chamber", "width", s.chamber.width);
-    r.field(c, "chamber", "bearing_thickness", s.chamber.bearing_thickness);
-    r.field(c, "chamber", "surface_thickness", s.chamber.surface_thickness);
-    r.field(c, "chamber", "boundary_radius", s.chamber.boundary_radius);
-    r.field(c, "chamber", "wall_height", s.chamber.wall_height);
-  }
-  {
-    const json& c = r.section("particles");
-    r.only(c, "particles", {"size_min", "size_max", "mass_convention"});
-    r.field(c, "particles", "size_min", s.particles.size_min);
-    r.field(c, "particles", "size_max", s.particles.size_max);
-    r.field(c, "particles", "mass_convention", s.particles.mass_convention);
-  }
-  {
-    const json& c = r.section("deposit");
-    r.only(c, "deposit", {"dt", "lift_thickness", "settle_damping_ratio", "max_unbalanced", "max_mean_speed",
-                          "max_time_per_lift", "final_settle_time"});
-    r.field(c, "deposit", "dt", s.deposit.dt);
-    r.field(c, "deposit", "lift_thickness", s.deposit.lift_thickness);
-    r.field(c, "deposit", "settle_damping_ratio", s.deposit.settle_damping_ratio);
-    r.field(c, "deposit", "max_unbalanced", s.deposit.max_unbalanced);
-    r.field(c, "deposit", "max_mean_speed", s.deposit.max_mean_speed);
-    r.field(c, "deposit", "max_time_per_lift", s.deposit.max_time_per_lift);
-    r.field(c, "deposit", "final_settle_time", s.deposit.final_settle_time);
-  }
-  {
-    const json& c = r.section("pile");
-    r.only(c, "pile", {"layout", "diameter", "wall_thickness", "length", "gap", "joints", "joint_diameter",
-                       "joint_thickness", "install_depth", "install_speed", "dt", "record_every", "wall_model",
-                       "element_radius", "element_pitch", "tip_elements", "joint_element_radius", "ring_margin",
-                       "ring_window"});
-    r.field(c, "pile", "layout", s.pile.layout);
-    r.field(c, "pile", "diameter", s.pile.diameter);
-    r.field(c, "pile", "wall_thickness", s.pile.wall_thickness);
-    r.field(c, "pile", "length", s.pile.length);
-    r.field(c, "pile", "gap", s.pile.gap);
-    r.field(c, "pile", "joints", s.pile.joints);
-    r.field(c, "pile", "joint_diameter", s.pile.joint_diameter);
-    r.field(c, "pile", "joint_thickness", s.pile.joint_thickness);
-    r.field(c, "pile", "install_depth", s.pile.install_depth);
-    r.field(c, "pile", "install_speed", s.pile.install_speed);
-    r.field(c, "pile", "dt", s.pile.dt);
-    r.field(c, "pile", "record_every", s.pile.record_every);
-    r.field(c, "pile", "wall_model", s.pile.wall_model);
-    r.field(c, "pile", "element_radius", s.pile.element_radius);
-    r.field(c, "pile", "element_pitch", s.pile.element_pitch);
-    r.field(c, "pile", "tip_elements", s.pile.tip_elements);
-    r.field(c, "pile", "joint_element_radius", s.pile.joint_element_radius);
-    r.field(c, "pile", "ring_margin", s.pile.ring_margin);
-    r.field(c, "pile", "ring_window", s.pile.ring_window);
-  }
-  {
-    const json& c = r.section("cure");
-    r.only(c, "cure", {"time", "dt", "plug", "plug_height", "record_every"});
-    r.field(c, "cure", "time", s.cure.time);
-    r.field(c, "cure", "dt", s.cure.dt);
-    r.field(c, "cure", "plug", s.cure.plug);
-    r.field(c, "cure", "plug_height", s.cure.plug_height);
-    r.field(c, "cure", "record_every", s.cure.record_every);
-  }
-  {
-    const json& c = r.section("load");
-    r.only(c, "load", {"settlement", "rate", "dt", "record_every"});
-    r.field(c, "load", "settlement", s.load.settlement);
-    r.field(c, "load", "rate", s.load.rate);
-    r.field(c, "load", "dt", s.load.dt);
-    r.field(c, "load", "record_every", s.load.record_every);
-  }
+}
 
-  // Ranges: one message per bad field.
+void read_chamber(const Reader& r, ChamberSpec& out) {
+  const json& c = r.section("chamber");
+  r.only(c, "chamber", {"width", "bearing_thickness", "surface_thickness", "boundary_radius", "wall_height"});
+  r.field(c, "chamber", "width", out.width);
+  r.field(c, "chamber", "bearing_thickness", out.bearing_thickness);
+  r.field(c, "chamber", "surface_thickness", out.surface_thickness);
+  r.field(c, "chamber", "boundary_radius", out.boundary_radius);
+  r.field(c, "chamber", "wall_height", out.wall_height);
+}
+
+void read_particles(const Reader& r, ParticleSpec& out) {
+  const json& c = r.section("particles");
+  r.only(c, "particles", {"size_min", "size_max", "mass_convention"});
+  r.field(c, "particles", "size_min", out.size_min);
+  r.field(c, "particles", "size_max", out.size_max);
+  r.field(c, "particles", "mass_convention", out.mass_convention);
+}
+
+void read_deposit(const Reader& r, DepositSpec& out) {
+  const json& c = r.section("deposit");
+  r.only(c, "deposit", {"dt", "lift_thickness", "settle_damping_ratio", "max_unbalanced", "max_mean_speed",
+                        "max_time_per_lift", "final_settle_time"});
+  r.field(c, "deposit", "dt", out.dt);
+  r.field(c, "deposit", "lift_thickness", out.lift_thickness);
+  r.field(c, "deposit", "settle_damping_ratio", out.settle_damping_ratio);
+  r.field(c, "deposit", "max_unbalanced", out.max_unbalanced);
+  r.field(c, "deposit", "max_mean_speed", out.max_mean_speed);
+  r.field(c, "deposit", "max_time_per_lift", out.max_time_per_lift);
+  r.field(c, "deposit", "final_settle_time", out.final_settle_time);
+}
+
+void read_pile(const Reader& r, PileSpec& out) {
+  const json& c = r.section("pile");
+  r.only(c, "pile", {"layout", "diameter", "wall_thickness", "length", "gap", "joints", "joint_diameter",
+                     "joint_thickness", "install_depth", "install_speed", "dt", "record_every", "wall_model",
+                     "element_radius", "element_pitch", "tip_elements", "joint_element_radius", "ring_margin",
+                     "ring_window"});
+  r.field(c, "pile", "layout", out.layout);
+  r.field(c, "pile", "diameter", out.diameter);
+  r.field(c, "pile", "wall_thickness", out.wall_thickness);
+  r.field(c, "pile", "length", out.length);
+  r.field(c, "pile", "gap", out.gap);
+  r.field(c, "pile", "joints", out.joints);
+  r.field(c, "pile", "joint_diameter", out.joint_diameter);
+  r.field(c, "pile", "joint_thickness", out.joint_thickness);
+  r.field(c, "pile", "install_depth", out.install_depth);
+  r.field(c, "pile", "install_speed", out.install_speed);
+  r.field(c, "pile", "dt", out.dt);
+  r.field(c, "pile", "record_every", out.record_every);
+  r.field(c, "pile", "wall_model", out.wall_model);
+  r.field(c, "pile", "element_radius", out.element_radius);
+  r.field(c, "pile", "element_pitch", out.element_pitch);
+  r.field(c, "pile", "tip_elements", out.tip_elements);
+  r.field(c, "pile", "joint_element_radius", out.joint_element_radius);
+  r.field(c, "pile", "ring_margin", out.ring_margin);
+  r.field(c, "pile", "ring_window", out.ring_window);
+}
+
+void read_cure(const Reader& r, CureSpec& out) {
+  const json& c = r.section("cure");
+  r.only(c, "cure", {"time", "dt", "plug", "plug_height", "record_every"});
+  r.field(c, "cure", "time", out.time);
+  r.field(c, "cure", "dt", out.dt);
+  r.field(c, "cure", "plug", out.plug);
+  r.field(c, "cure", "plug_height", out.plug_height);
+  r.field(c, "cure", "record_every", out.record_every);
+}
+
+void read_load(const Reader& r, LoadSpec& out) {
+  const json& c = r.section("load");
+  r.only(c, "load", {"settlement", "rate", "dt", "record_every"});
+  r.field(c, "load", "settlement", out.settlement);
+  r.field(c, "load", "rate", out.rate);
+  r.field(c, "load", "dt", out.dt);
+  r.field(c, "load", "record_every", out.record_every);
+}
+
+// Ranges: one message per bad field (the first in this order).
+void check_ranges(const std::string& file, const Scene& s) {
   positive(file, "gravity", s.gravity);
   positive(file, "skin", s.skin);
   positive(file, "chamber.width", s.chamber.width);
@@ -225,6 +229,24 @@ Scene read_scene(const json& j0, const std::string& file, const std::vector<std:
   }
   if (s.cure.plug != "open" && s.cure.plug != "frozen") throw InputError(file, "cure.plug", "\"open\" or \"frozen\"", s.cure.plug);
   if (!(s.cure.plug_height >= 0)) throw InputError(file, "cure.plug_height", "a number >= 0 (0: the whole plug)");
+
+}
+
+Scene read_scene(const json& j0, const std::string& file, const std::vector<std::string>& overrides) {
+  json j = j0;
+  if (!j.is_object()) throw InputError(file, "scene", "a JSON object");
+  for (const std::string& ov : overrides) apply_override(j, file, ov);
+  Scene s;
+  s.source = file;
+  Reader r{file, j};
+  read_top(r, j, file, s);
+  read_chamber(r, s.chamber);
+  read_particles(r, s.particles);
+  read_deposit(r, s.deposit);
+  read_pile(r, s.pile);
+  read_cure(r, s.cure);
+  read_load(r, s.load);
+  check_ranges(file, s);
 
   s.canonical = to_json(s);
   const std::string text = s.canonical.dump();

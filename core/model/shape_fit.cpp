@@ -447,6 +447,40 @@ std::vector<Vec> normalised_polygon(const Outline& o, const NormalFrame& f) {
   return p;
 }
 
+namespace {
+
+// The winning one- and two-disc fits into `out`: the discs in canonical order, the template at unit
+// size, the quality measures against the normalised polygon.
+void store_fit(ShapeFit& out, const Best& best1, const Best& best2, const std::vector<Vec>& poly, double a_poly) {
+  out.one_disc = {Vec(best1.x[0], best1.x[1]), best1.x[2]};
+  Disc d0{Vec(best2.x[0], best2.x[1]), best2.x[4]}, d1{Vec(best2.x[2], best2.x[3]), best2.x[5]};
+  // Canonical order: larger disc first; equal radii (to rounding) by x, then y.
+  const bool swap = d1.r > d0.r * (1 + 1e-12) ||
+                    (std::abs(d1.r - d0.r) <= 1e-12 * d0.r &&
+                     (d1.c.x() < d0.c.x() || (d1.c.x() == d0.c.x() && d1.c.y() < d0.c.y())));
+  if (swap) std::swap(d0, d1);
+  out.discs = {d0, d1};
+
+  const UnionMass um = two_disc_union(d0.c, d0.r, d1.c, d1.r);
+  const UnionMass es = element_sum_mass(d0.c, d0.r, d1.c, d1.r);
+  const double size = two_disc_extent(d0, d1);
+  out.tmpl.offset = {(d0.c - um.centroid) / size, (d1.c - um.centroid) / size};
+  out.tmpl.radius = {d0.r / size, d1.r / size};
+
+  FitQuality& q = out.quality;
+  q.iou = 1.0 - best2.f;
+  q.iou_one_disc = 1.0 - best1.f;
+  q.area_error = (um.area - a_poly) / a_poly;
+  q.centroid_offset = (um.centroid - polygon_centroid(poly)).norm();  // R_eq = 1 in this frame
+  const double j_poly = polygon_polar_moment(poly);
+  q.polar_moment_error = (um.polar_moment - j_poly) / j_poly;
+  q.radius_ratio = d0.r > 0 ? d1.r / d0.r : 0.0;
+  q.spacing_ratio = (d0.c - d1.c).norm() / (d0.r + d1.r);
+  q.element_sum_excess = (es.area - um.area) / um.area;
+}
+
+}  // namespace
+
 // ---- public: fitting --------------------------------------------------------------
 
 ShapeFit fit_shape(const Outline& o, const FitOptions& opt) {
@@ -528,31 +562,7 @@ ShapeFit fit_shape(const Outline& o, const FitOptions& opt) {
   }
   out.evaluations = f1.evals + f2.evals;
 
-  out.one_disc = {Vec(best1.x[0], best1.x[1]), best1.x[2]};
-  Disc d0{Vec(best2.x[0], best2.x[1]), best2.x[4]}, d1{Vec(best2.x[2], best2.x[3]), best2.x[5]};
-  // Canonical order: larger disc first; equal radii (to rounding) by x, then y.
-  const bool swap = d1.r > d0.r * (1 + 1e-12) ||
-                    (std::abs(d1.r - d0.r) <= 1e-12 * d0.r &&
-                     (d1.c.x() < d0.c.x() || (d1.c.x() == d0.c.x() && d1.c.y() < d0.c.y())));
-  if (swap) std::swap(d0, d1);
-  out.discs = {d0, d1};
-
-  const UnionMass um = two_disc_union(d0.c, d0.r, d1.c, d1.r);
-  const UnionMass es = element_sum_mass(d0.c, d0.r, d1.c, d1.r);
-  const double size = two_disc_extent(d0, d1);
-  out.tmpl.offset = {(d0.c - um.centroid) / size, (d1.c - um.centroid) / size};
-  out.tmpl.radius = {d0.r / size, d1.r / size};
-
-  FitQuality& q = out.quality;
-  q.iou = 1.0 - best2.f;
-  q.iou_one_disc = 1.0 - best1.f;
-  q.area_error = (um.area - a_poly) / a_poly;
-  q.centroid_offset = (um.centroid - polygon_centroid(poly)).norm();  // R_eq = 1 in this frame
-  const double j_poly = polygon_polar_moment(poly);
-  q.polar_moment_error = (um.polar_moment - j_poly) / j_poly;
-  q.radius_ratio = d0.r > 0 ? d1.r / d0.r : 0.0;
-  q.spacing_ratio = (d0.c - d1.c).norm() / (d0.r + d1.r);
-  q.element_sum_excess = (es.area - um.area) / um.area;
+  store_fit(out, best1, best2, poly, a_poly);
   return out;
 }
 

@@ -55,6 +55,71 @@ void check_same_run(const std::string& path, const Checkpoint& c, const Provenan
                      "one of " + std::to_string(total) + " steps from step " + std::to_string(start) + fix);
 }
 
+// The run's first and target steps, from the loop record of the stage state (written at the start of a
+// run, so that a resumed run knows where its run began and must end).
+struct LoopRange {
+  std::int64_t start = 0, target = 0;
+};
+
+LoopRange loop_range(const World& w, const RunOptions& opt, StageState& state) {
+  if (!state.meta.is_object()) state.meta = nlohmann::json::object();
+  if (!state.meta.contains(kLoopKey))
+    state.meta[kLoopKey] = {{"start_step", w.step}, {"total_steps", opt.total_steps},
+                            {"target_step", w.step + opt.total_steps}};
+  const nlohmann::json& loop = state.meta[kLoopKey];
+  const std::string where = opt.checkpoint_path.empty() ? std::string("run") : opt.checkpoint_path;
+  if (meta_int(loop, "total_steps", where) != opt.total_steps)
+    throw Error(where + ": the stage state belongs to a run of " + std::to_string(meta_int(loop, "total_steps", where)) +
+                " steps, not " + std::to_string(opt.total_steps));
+  return {meta_int(loop, "start_step", where), meta_int(loop, "target_step", where)};
+}
+
+// One row of the ledger series: the state terms against the stage's reference, the books, the error.
+void record_ledger(World& w, StageState& state) {
+  const Ledger& L = evaluate_ledger(w);
+  auto& S = state.series;
+  S["ledger_step"].push_back(static_cast<double>(w.step));
+  S["ledger_time"].push_back(w.time);
+  S["ledger_e_pot"].push_back(L.e_pot - L.e_pot0);
+  S["ledger_e_kin"].push_back(L.e_kin - L.e_kin0);
+  S["ledger_e_strain"].push_back(L.e_strain - L.e_strain0);
+  S["ledger_d_visc"].push_back(L.d_visc);
+  S["ledger_d_fric"].push_back(L.d_fric);
+  S["ledger_w_bnd"].push_back(L.w_bnd);
+  S["ledger_err_abs"].push_back(L.err_abs);
+  S["ledger_err_rel"].push_back(L.err_rel);
+}
+
+double seconds_since(std::chrono::steady_clock::time_point a) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
+}
+
+// One stretch of steps: a single step and the hook (its time booked as measurement), or without a hook
+// a chunk the engine may fuse (same bits, one pass fewer) that ends on the next checkpoint and ledger
+// steps, short enough for the wall clock and the progress line to be looked at often.
+void step_stretch(World& w, const RunOptions& opt, StageState& state, const LoopRange& r, std::int64_t ledger_every,
+                  PhaseTimes& times) {
+  if (opt.after_step) {
+    step_once(w);
+    const auto tm = std::chrono::steady_clock::now();
+    opt.after_step(w, state);
+    times.measure += seconds_since(tm);
+    return;
+  }
+  std::int64_t n = std::min<std::int64_t>(r.target - w.step, kChunk);
+  if (opt.checkpoint_every_steps > 0) n = std::min(n, opt.checkpoint_every_steps - w.step % opt.checkpoint_every_steps);
+  n = std::min(n, ledger_every - (w.step - r.start) % ledger_every);
+  advance(w, n);
+}
+
+// The engine's phases over this run: its clocks now less their values at the start.
+void engine_times(const StepTimes& now, const StepTimes& start, PhaseTimes& t) {
+  t.neighbour = now.neighbour - start.neighbour;
+  t.forces = now.forces - start.forces;
+  t.integrate = now.integrate - start.integrate;
+  t.guards = now.guards - start.guards;
+}
+
 }  // namespace
 
 std::string rolling_path_for(const std::string& output_path) {
@@ -69,18 +134,8 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
   const bool rolling = !opt.checkpoint_path.empty() &&
                        (opt.checkpoint_every_steps > 0 || opt.checkpoint_every_seconds > 0);
   if (rolling) h5::check_output_path(opt.checkpoint_path);
-
-  if (!state.meta.is_object()) state.meta = nlohmann::json::object();
-  if (!state.meta.contains(kLoopKey))
-    state.meta[kLoopKey] = {{"start_step", w.step}, {"total_steps", opt.total_steps},
-                            {"target_step", w.step + opt.total_steps}};
-  const nlohmann::json& loop = state.meta[kLoopKey];
-  const std::string where = opt.checkpoint_path.empty() ? std::string("run") : opt.checkpoint_path;
-  if (meta_int(loop, "total_steps", where) != opt.total_steps)
-    throw Error(where + ": the stage state belongs to a run of " + std::to_string(meta_int(loop, "total_steps", where)) +
-                " steps, not " + std::to_string(opt.total_steps));
-  const std::int64_t start = meta_int(loop, "start_step", where);
-  const std::int64_t target = meta_int(loop, "target_step", where);
+  const LoopRange range = loop_range(w, opt, state);
+  const std::int64_t start = range.start, target = range.target;
 
   RunResult res;
   res.start_step = start;
@@ -94,45 +149,16 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
   Provenance rp = prov;
   rp.partial = true;
   const std::int64_t ledger_every = opt.ledger_every > 0 ? opt.ledger_every : std::max<std::int64_t>(1, (target - start) / 400);
-  auto record_ledger = [&]() {
-    const Ledger& L = evaluate_ledger(w);
-    auto& S = state.series;
-    S["ledger_step"].push_back(static_cast<double>(w.step));
-    S["ledger_time"].push_back(w.time);
-    S["ledger_e_pot"].push_back(L.e_pot - L.e_pot0);
-    S["ledger_e_kin"].push_back(L.e_kin - L.e_kin0);
-    S["ledger_e_strain"].push_back(L.e_strain - L.e_strain0);
-    S["ledger_d_visc"].push_back(L.d_visc);
-    S["ledger_d_fric"].push_back(L.d_fric);
-    S["ledger_w_bnd"].push_back(L.w_bnd);
-    S["ledger_err_abs"].push_back(L.err_abs);
-    S["ledger_err_rel"].push_back(L.err_rel);
-  };
-  if (w.step == start && !state.series.count("ledger_step")) record_ledger();
+  if (w.step == start && !state.series.count("ledger_step")) record_ledger(w, state);
   const Clock::time_point t0 = Clock::now();
   const StepTimes engine0 = w.times;
-  auto since = [](Clock::time_point a) { return std::chrono::duration<double>(Clock::now() - a).count(); };
   Clock::time_point last_ckpt = t0;
   while (w.step < target) {
-    if (opt.after_step) {
-      step_once(w);
-      const Clock::time_point tm = Clock::now();
-      opt.after_step(w, state);
-      res.times.measure += since(tm);
-    } else {
-      // Without a hook the engine may fuse the end of one step with the start of the next (same
-      // bits, one pass fewer): advance in chunks that end on the checkpoint steps, short enough for
-      // the wall clock and the progress line to be looked at often.
-      std::int64_t n = std::min<std::int64_t>(target - w.step, kChunk);
-      if (opt.checkpoint_every_steps > 0)
-        n = std::min(n, opt.checkpoint_every_steps - w.step % opt.checkpoint_every_steps);
-      n = std::min(n, ledger_every - (w.step - start) % ledger_every);
-      advance(w, n);
-    }
+    step_stretch(w, opt, state, range, ledger_every, res.times);
     if ((w.step - start) % ledger_every == 0 || w.step == target) {
       const Clock::time_point tl = Clock::now();
-      record_ledger();
-      res.times.ledger += since(tl);
+      record_ledger(w, state);
+      res.times.ledger += seconds_since(tl);
     }
     bool wrote = false;
     if (rolling && w.step < target) {
@@ -158,10 +184,7 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
   state.meta.erase(kLoopKey);
   res.end_step = w.step;
   res.wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
-  res.times.neighbour = w.times.neighbour - engine0.neighbour;
-  res.times.forces = w.times.forces - engine0.forces;
-  res.times.integrate = w.times.integrate - engine0.integrate;
-  res.times.guards = w.times.guards - engine0.guards;
+  engine_times(w.times, engine0, res.times);
   res.times.total = res.wall_s;
   return res;
 }
