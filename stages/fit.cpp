@@ -151,6 +151,85 @@ void print_table(const std::vector<Outline>& outlines, const std::vector<ShapeFi
   std::fflush(stdout);
 }
 
+// The outlines to fit, read (and their digest taken) or generated, before anything else is opened.
+ShapeSet read_inputs(const Options& cli, const FitOptions& fopt, const OutlineGenSpec& gen, const std::string& source) {
+  const bool generated = cli.outlines.empty();
+  ShapeSet set;
+  set.source = source;
+  set.options = fopt;
+  if (generated) {
+    set.generator = gen;
+    set.outlines = generate_outlines(gen);
+  } else {
+    set.outlines = read_outlines(cli.outlines);
+    // The digest names the bytes just read; the file is not expected to change under a running stage.
+    set.source_digest = digest_file(cli.outlines);
+  }
+  if (set.outlines.empty()) throw InputError(source, "grains", "at least one grain outline", "none");
+  return set;
+}
+
+// The index row of the run (parameters of the fitter, and of the generator for generated outlines);
+// returns its run id.
+std::int64_t begin_index_row(Index& index, const Options& cli, const ShapeSet& set, const FitOptions& fopt,
+                             const OutlineGenSpec& gen, int threads) {
+  const bool generated = cli.outlines.empty();
+  const std::string& source = set.source;
+  RunRecord r;
+  r.stage = Stage::fit;
+  r.input_digest = set.source_digest;
+  r.output_path = cli.out;
+  r.threads = threads;
+  r.program_version = kProgramVersion;
+  r.git_revision = kGitRevision;
+  r.seed = static_cast<std::int64_t>(cli.seed);
+  Index::Transaction tx(index);
+  const std::int64_t run_id = index.begin_run(r);
+  std::vector<Parameter> params{
+      {"fit.source", source, ""},
+      {"fit.restarts", std::to_string(fopt.restarts), ""},
+      {"fit.population", std::to_string(fopt.population), ""},
+      {"fit.max_generations", std::to_string(fopt.max_generations), ""},
+      {"fit.polish_rounds", std::to_string(fopt.polish_rounds), ""},
+      {"fit.polish_iterations", std::to_string(fopt.polish_iterations), ""},
+  };
+  if (generated) {
+    params.push_back({"generator.count", std::to_string(gen.count), ""});
+    params.push_back({"generator.seed", std::to_string(gen.seed), ""});
+  }
+  index.add_parameters(run_id, params);
+  tx.commit();
+  return run_id;
+}
+
+// The run recorded as ok with its metrics, then the staged file renamed into place.
+void finish_index_row(Index& index, std::int64_t run_id, const Options& cli, const ShapeSet& set, const Means& m,
+                      double fit_s, double wall, const std::string& staged) {
+  Index::Transaction tx(index);
+  const FitQuality& q = m.q;
+  index.add_metrics(run_id, {{"grains", static_cast<double>(set.fits.size()), "-"},
+                             {"mean_iou", q.iou, "-"},
+                             {"min_iou", m.iou_min, "-"},
+                             {"mean_iou_one_disc", q.iou_one_disc, "-"},
+                             {"mean_area_error", q.area_error, "-"},
+                             {"mean_centroid_offset", q.centroid_offset, "-"},
+                             {"mean_polar_moment_error", q.polar_moment_error, "-"},
+                             {"mean_radius_ratio", q.radius_ratio, "-"},
+                             {"mean_spacing_ratio", q.spacing_ratio, "-"},
+                             {"mean_element_sum_excess", q.element_sum_excess, "-"},
+                             {"mean_evaluations", m.evaluations, "-"},
+                             {"fit_time", fit_s, "s"},
+                             {"wall_time", wall, "s"}});
+  RunFinish fin;
+  fin.output_digest = digest_file(staged);
+  fin.output_path = cli.out;
+  fin.wall_time_s = wall;
+  index.finish_run(run_id, RunStatus::ok, fin);
+  tx.commit();
+  if (std::rename(staged.c_str(), cli.out.c_str()) != 0)
+    throw Error(cli.out + ": cannot rename the finished file into place: " + std::strerror(errno));
+}
+
 int run(const Options& cli) {
   const double t0 = now_s();
   if (cli.threads > 0) omp_set_num_threads(cli.threads);
@@ -172,48 +251,13 @@ int run(const Options& cli) {
 
   // Inputs are read and checked before the index is opened: bad input leaves the index untouched
   // (SPEC §7). A run that fails after that is recorded as failed.
-  ShapeSet set;
-  set.source = source;
-  set.options = fopt;
-  if (generated) {
-    set.generator = gen;
-    set.outlines = generate_outlines(gen);
-  } else {
-    set.outlines = read_outlines(cli.outlines);
-    // The digest names the bytes just read; the file is not expected to change under a running stage.
-    set.source_digest = digest_file(cli.outlines);
-  }
-  if (set.outlines.empty()) throw InputError(source, "grains", "at least one grain outline", "none");
-
+  ShapeSet set = read_inputs(cli, fopt, gen, source);
   std::unique_ptr<Index> index;
   std::int64_t run_id = 0;
   if (!cli.index.empty() || !cli.record.empty()) {
     index = cli.record.empty() ? std::make_unique<Index>(cli.index, Index::Mode::read_write)
                                : std::make_unique<Index>(cli.record, Index::Mode::record);
-    RunRecord r;
-    r.stage = Stage::fit;
-    r.input_digest = set.source_digest;
-    r.output_path = cli.out;
-    r.threads = threads;
-    r.program_version = kProgramVersion;
-    r.git_revision = kGitRevision;
-    r.seed = static_cast<std::int64_t>(cli.seed);
-    Index::Transaction tx(*index);
-    run_id = index->begin_run(r);
-    std::vector<Parameter> params{
-        {"fit.source", source, ""},
-        {"fit.restarts", std::to_string(fopt.restarts), ""},
-        {"fit.population", std::to_string(fopt.population), ""},
-        {"fit.max_generations", std::to_string(fopt.max_generations), ""},
-        {"fit.polish_rounds", std::to_string(fopt.polish_rounds), ""},
-        {"fit.polish_iterations", std::to_string(fopt.polish_iterations), ""},
-    };
-    if (generated) {
-      params.push_back({"generator.count", std::to_string(gen.count), ""});
-      params.push_back({"generator.seed", std::to_string(gen.seed), ""});
-    }
-    index->add_parameters(run_id, params);
-    tx.commit();
+    run_id = begin_index_row(*index, cli, set, fopt, gen, threads);
   }
 
   try {
@@ -240,31 +284,7 @@ int run(const Options& cli) {
     write_shapes(staged, set);
     const double wall = now_s() - t0;
 
-    if (index) {
-      Index::Transaction tx(*index);
-      const FitQuality& q = m.q;
-      index->add_metrics(run_id, {{"grains", static_cast<double>(set.fits.size()), "-"},
-                                  {"mean_iou", q.iou, "-"},
-                                  {"min_iou", m.iou_min, "-"},
-                                  {"mean_iou_one_disc", q.iou_one_disc, "-"},
-                                  {"mean_area_error", q.area_error, "-"},
-                                  {"mean_centroid_offset", q.centroid_offset, "-"},
-                                  {"mean_polar_moment_error", q.polar_moment_error, "-"},
-                                  {"mean_radius_ratio", q.radius_ratio, "-"},
-                                  {"mean_spacing_ratio", q.spacing_ratio, "-"},
-                                  {"mean_element_sum_excess", q.element_sum_excess, "-"},
-                                  {"mean_evaluations", m.evaluations, "-"},
-                                  {"fit_time", fit_s, "s"},
-                                  {"wall_time", wall, "s"}});
-      RunFinish fin;
-      fin.output_digest = digest_file(staged);
-      fin.output_path = cli.out;
-      fin.wall_time_s = wall;
-      index->finish_run(run_id, RunStatus::ok, fin);
-      tx.commit();
-      if (std::rename(staged.c_str(), cli.out.c_str()) != 0)
-        throw Error(cli.out + ": cannot rename the finished file into place: " + std::strerror(errno));
-    }
+    if (index) finish_index_row(*index, run_id, cli, set, m, fit_s, wall, staged);
     std::snprintf(buf, sizeof buf, "done: %zu grains in %.1f s -> %s", set.fits.size(), wall, cli.out.c_str());
     log(buf);
     return kExitOk;

@@ -30,6 +30,44 @@ namespace {
 using namespace pilebed;
 using nlohmann::json;
 
+// The plug of each pile and the forces at depth, for the run log.
+void log_at_depth(StageRun& run, const StageState& st, const std::vector<PileForces>& f) {
+  for (const json& q : st.meta["install"]["plug"])
+    run.log("plug of pile " + std::to_string(q["pile"].get<int>()) + " (" + q["role"].get<std::string>() + "): length " +
+            fmt("%.3g", q["plug_length"].get<double>()) + " m at depth " + fmt("%.3g", q["depth"].get<double>()) +
+            " m, PLR " + fmt("%.3f", q["plr"].get<double>()) + ", IFR over the last diameter " +
+            fmt("%.3f", q["ifr_last_D"].get<double>()) + ": " + q["mode"].get<std::string>());
+  for (const PileForces& x : f)
+    run.log("at depth: pile " + std::to_string(x.pile) + " R_p " + fmt("%.4g", 1e-3 * x.r_p) + " kN/m, R_fi " +
+            fmt("%.4g", 1e-3 * x.r_fi) + ", R_fo " + fmt("%.4g", 1e-3 * x.r_fo) + " (R_fe " + fmt("%.4g", 1e-3 * x.r_fe) +
+            "), total " + fmt("%.4g", 1e-3 * x.total) + " kN/m; " + std::to_string(x.n_inside) + " particles inside");
+}
+
+// The index's metrics of the reported pile: depth, speed, the driving record's final and peak values,
+// the plug.
+std::vector<Metric> install_metrics(const World& w, const PileLayout& L, const StageState& st,
+                                    const std::vector<PileForces>& f, double surface) {
+  const std::string pre = "p" + std::to_string(L.pipes[L.reported].pile) + "_";
+  double peak = 0;
+  for (double v : st.series.at(pre + "total")) peak = std::max(peak, v);
+  const PileForces& r = f[L.reported];
+  const json& plug = st.meta["install"]["plug"][L.reported];
+  const std::string mode = plug["mode"].get<std::string>();
+  return {
+      {"install_depth", surface - r.tip_y, "m"},
+      {"install_speed", st.meta["install"]["speed"].get<double>(), "m/s"},
+      {"driving_resistance_final", r.total, "N/m"},
+      {"driving_resistance_peak", peak, "N/m"},
+      {"R_p_final", r.r_p, "N/m"},
+      {"plug_particles", static_cast<double>(r.n_inside), "-"},
+      {"plug_length", r.plug_length, "m"},
+      {"ifr_last_D", plug["ifr_last_D"].get<double>(), "-"},
+      {"plr", plug["plr"].get<double>(), "-"},
+      {"plugged", mode == "plugged" ? 1.0 : mode == "coring" ? 0.0 : 0.5, "-"},
+      {"R_p_cap_final", r.r_p_cap, "N/m"},
+      {"D_over_d50", L.diameter / median_particle_size(w), "-"},
+  };
+}
 
 }  // namespace
 
@@ -82,36 +120,8 @@ int main(int argc, char** argv) {
             " MiB");
     const std::vector<PileForces> f = end_install(w, L, st);
 
-    // The driving record's peak of the reported pile, for the index.
-    const std::string pre = "p" + std::to_string(L.pipes[L.reported].pile) + "_";
-    double peak = 0;
-    for (double v : st.series.at(pre + "total")) peak = std::max(peak, v);
-    const PileForces& r = f[L.reported];
-    const json& plug = st.meta["install"]["plug"][L.reported];
-    const std::string mode = plug["mode"].get<std::string>();
-    for (const json& q : st.meta["install"]["plug"])
-      run.log("plug of pile " + std::to_string(q["pile"].get<int>()) + " (" + q["role"].get<std::string>() + "): length " +
-              fmt("%.3g", q["plug_length"].get<double>()) + " m at depth " + fmt("%.3g", q["depth"].get<double>()) +
-              " m, PLR " + fmt("%.3f", q["plr"].get<double>()) + ", IFR over the last diameter " +
-              fmt("%.3f", q["ifr_last_D"].get<double>()) + ": " + q["mode"].get<std::string>());
-    for (const PileForces& x : f)
-      run.log("at depth: pile " + std::to_string(x.pile) + " R_p " + fmt("%.4g", 1e-3 * x.r_p) + " kN/m, R_fi " +
-              fmt("%.4g", 1e-3 * x.r_fi) + ", R_fo " + fmt("%.4g", 1e-3 * x.r_fo) + " (R_fe " + fmt("%.4g", 1e-3 * x.r_fe) +
-              "), total " + fmt("%.4g", 1e-3 * x.total) + " kN/m; " + std::to_string(x.n_inside) + " particles inside");
-    std::vector<Metric> metrics = {
-        {"install_depth", surface - r.tip_y, "m"},
-        {"install_speed", st.meta["install"]["speed"].get<double>(), "m/s"},
-        {"driving_resistance_final", r.total, "N/m"},
-        {"driving_resistance_peak", peak, "N/m"},
-        {"R_p_final", r.r_p, "N/m"},
-        {"plug_particles", static_cast<double>(r.n_inside), "-"},
-        {"plug_length", r.plug_length, "m"},
-        {"ifr_last_D", plug["ifr_last_D"].get<double>(), "-"},
-        {"plr", plug["plr"].get<double>(), "-"},
-        {"plugged", mode == "plugged" ? 1.0 : mode == "coring" ? 0.0 : 0.5, "-"},
-        {"R_p_cap_final", r.r_p_cap, "N/m"},
-        {"D_over_d50", L.diameter / median_particle_size(w), "-"},
-    };
+    log_at_depth(run, st, f);
+    std::vector<Metric> metrics = install_metrics(w, L, st, f, surface);
     for (Metric& m : phase_metrics(rr.times)) metrics.push_back(std::move(m));
     run.finish(w, st, rr.end_step - rr.start_step, metrics, {}, {ro.checkpoint_path});
     return kExitOk;
