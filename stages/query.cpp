@@ -44,11 +44,6 @@ Table lineage_table(const std::vector<pilebed::RunRecord>& runs) {
   return t;
 }
 
-// Cases in the order of the study's Table 2 columns, others after them by name.
-constexpr const char* kCaseOrder =
-    "CASE case_name WHEN 'single_open' THEN 0 WHEN 'three_open' THEN 1 WHEN 'three_closed' THEN 2 ELSE 3 END, "
-    "case_name";
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -115,7 +110,7 @@ int main(int argc, char** argv) {
       result = index.query(
           "SELECT c.case_id, c.name AS case_name, c.scale, c.description, count(r.run_id) AS runs"
           " FROM cases c LEFT JOIN runs r ON r.case_id = c.case_id GROUP BY c.case_id ORDER BY c.scale, " +
-          std::string(kCaseOrder));
+          std::string(kTable2CaseOrder));
     } else if (*lineage) {
       result = lineage_table(index.lineage(run_id));
     } else if (*table2 && ensemble) {
@@ -123,7 +118,7 @@ int main(int argc, char** argv) {
     } else if (*ratios && ensemble) {
       result = ensemble_ratios(index);
     } else if (*table2) {
-      result = index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kCaseOrder) + ", load_run_id");
+      result = index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kTable2CaseOrder) + ", load_run_id");
     } else if (*ratios) {
       result = index.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
     } else if (*sql) {

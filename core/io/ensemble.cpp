@@ -51,17 +51,13 @@ void append_summary(std::vector<Table::Cell>& row, const Samples& s) {
   row.push_back(number(m.ci_high));
 }
 
-constexpr const char* kCaseOrder =
-    "CASE t.case_name WHEN 'single_open' THEN 0 WHEN 'three_open' THEN 1 WHEN 'three_closed' THEN 2 ELSE 3 END, "
-    "t.case_name";
-
 }  // namespace
 
 Table ensemble_table2(const Index& index) {
   const Table raw = index.query(
       "SELECT t.scale, t.case_name, b.seed, t.R_t, t.R_p, t.R_s, t.R_p / t.R_t, t.R_t_ratio"
       " FROM table2 t JOIN runs b ON b.run_id = t.bed_run_id"
-      " ORDER BY t.scale, " + std::string(kCaseOrder) + ", t.bed_run_id");
+      " ORDER BY t.scale, " + std::string(kTable2CaseOrder) + ", t.bed_run_id");
   static const char* quantities[] = {"R_t", "R_p", "R_s", "R_p_over_R_t", "R_t_ratio"};
   // (scale, case) in the order the query gives them; the samples of each quantity in bed order.
   std::vector<std::pair<std::string, std::string>> keys;

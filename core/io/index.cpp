@@ -395,6 +395,19 @@ void Connection::open() {
 
 struct Index::Impl : Connection {
   using Connection::Connection;
+
+  // The case's id, the row made if it is new (a description fills one that had none): what a new run
+  // and a merged one both need.
+  std::int64_t case_id_of(const CaseRecord& c) const {
+    Stmt st(*this,
+            "INSERT INTO cases (name, scale, description) VALUES (?1, ?2, ?3) "
+            "ON CONFLICT (name, scale) DO UPDATE SET description = COALESCE(cases.description, excluded.description) "
+            "RETURNING case_id",
+            "cases");
+    st.bind(1, c.name).bind(2, c.scale).bind(3, c.description);
+    st.step();
+    return st.integer(0);
+  }
 };
 
 Index::Index(const std::string& path, Mode mode, double busy_timeout_s)
@@ -426,17 +439,7 @@ void Index::Transaction::commit() {
 std::int64_t Index::begin_run(const RunRecord& run) {
   Transaction tx(*this);
   std::optional<std::int64_t> case_id;
-  if (run.case_record) {
-    Stmt c(*impl_,
-           "INSERT INTO cases (name, scale, description) VALUES (?1, ?2, ?3) "
-           "ON CONFLICT (name, scale) DO UPDATE SET description = COALESCE(cases.description, excluded.description) "
-           "RETURNING case_id",
-           "cases");
-    c.bind(1, run.case_record->name).bind(2, run.case_record->scale).bind(3, run.case_record->description);
-    c.step();
-    case_id = c.integer(0);
-    c.reset();
-  }
+  if (run.case_record) case_id = impl_->case_id_of(*run.case_record);
   Stmt s(*impl_,
          "INSERT INTO runs (case_id, stage, parent_run_id, input_digest, output_digest, output_path, threads,"
          " program_version, git_revision, seed, scene_digest, steps, message)"
@@ -750,16 +753,7 @@ Index::MergeSummary Index::merge_records(const std::vector<std::string>& records
     const Connection& from = *opened[r.record]->impl_;
     const std::string& path = records[r.record];
     std::optional<std::int64_t> case_id;
-    if (r.case_record) {
-      Stmt c(*impl_,
-             "INSERT INTO cases (name, scale, description) VALUES (?1, ?2, ?3) "
-             "ON CONFLICT (name, scale) DO UPDATE SET description = COALESCE(cases.description, excluded.description) "
-             "RETURNING case_id",
-             "cases");
-      c.bind(1, r.case_record->name).bind(2, r.case_record->scale).bind(3, r.case_record->description);
-      c.step();
-      case_id = c.integer(0);
-    }
+    if (r.case_record) case_id = impl_->case_id_of(*r.case_record);
     {
       // Merged before? An ok run by what it wrote; a failed one, which wrote nothing, by what it read
       // and when it started.

@@ -122,6 +122,12 @@ struct Table {
   std::vector<std::vector<Cell>> rows;
 };
 
+// An ORDER BY term for rows with a case_name column: the cases in the order of the study's Table 2
+// columns, others after them by name.
+inline constexpr const char* kTable2CaseOrder =
+    "CASE case_name WHEN 'single_open' THEN 0 WHEN 'three_open' THEN 1 WHEN 'three_closed' THEN 2 ELSE 3 END, "
+    "case_name";
+
 enum class TableFormat { aligned, csv, json };
 // aligned: columns padded, numbers right-aligned and shown to 6 significant digits (for reading);
 // csv: RFC 4180, NULL as an empty field and the empty string as "";
