@@ -847,6 +847,128 @@ TEST(PileElements, DiscPressedOnATipElementCarriesItsWeight) {
   EXPECT_EQ(f.r_fo, 0.0);
 }
 
+// ---- the joined drawing (pile.wall_model = "capsule_tip"): capsule shaft, element tip ------------
+
+PileSpec capsule_tip_pile(double r = 0.03, double pitch = 0.02, int tip_elements = 2) {
+  PileSpec s = element_pile(r, pitch, tip_elements);
+  s.wall_model = "capsule_tip";
+  return s;
+}
+
+TEST(PileCapsuleTip, BuiltAsSpecified) {
+  ElementPipe o = element_pipe(three_materials(), capsule_tip_pile());
+  const World& w = o.w;
+  const Pipe& p = o.L.pipes[0];
+  EXPECT_TRUE(p.elements);
+  EXPECT_TRUE(p.capsule_shaft);
+  // Two tip elements per wall (30 mm radius, 20 mm pitch, the lowest bottom at the tip), nothing else.
+  ASSERT_EQ(p.n_wall, 2);
+  const int slot = w.body_slot[p.body];
+  ASSERT_EQ(w.belemn[slot], 4);
+  for (int side = 0; side < 2; ++side)
+    for (int i = 0; i < 2; ++i) {
+      const int e = w.elem_slot[(side == 0 ? p.elem_left : p.elem_right) + i];
+      EXPECT_EQ(w.ebody[e], slot);
+      EXPECT_DOUBLE_EQ(w.el[e].r, 0.03);
+      EXPECT_NEAR(w.elx[e], side == 0 ? -0.19 : 0.19, 1e-15);
+      EXPECT_NEAR(w.ely[e], 0.03 + 0.02 * i, 1e-15);
+    }
+  // A capsule of radius t/2 per wall on the same body, from t/2 below the pipe top down to the centre
+  // of the upper tip element (0.05 m above the tip), where its end cap lies inside that element.
+  for (int sid : {p.seg_left, p.seg_right}) {
+    ASSERT_GE(sid, 0);
+    const Segment& sg = w.segs[sid];
+    EXPECT_EQ(sg.body, p.body);
+    EXPECT_DOUBLE_EQ(sg.half_t, 0.01);
+    EXPECT_NEAR(sg.ay, 1.2 - 0.01, 1e-15);
+    EXPECT_NEAR(sg.by, 0.05, 1e-15);
+    EXPECT_NEAR(std::fabs(sg.ax), 0.19, 1e-15);
+  }
+  // The inside is the shaft's: between the plates' inner faces, D/2 − t from the axis.
+  EXPECT_NEAR(p.inner_half_width(), 0.2 - 0.02, 1e-15);
+  const PileLayout back = layout_from_json(layout_to_json(o.L), w, "test");
+  EXPECT_EQ(back.wall_model, "capsule_tip");
+  EXPECT_TRUE(back.pipes[0].capsule_shaft);
+  EXPECT_EQ(back.pipes[0].seg_left, p.seg_left);
+  EXPECT_EQ(back.pipes[0].n_wall, 2);
+  nlohmann::json j = layout_to_json(o.L);
+  j["pipes"][0]["seg_left"] = -1;  // the capsule of the left wall missing
+  EXPECT_THROW(layout_from_json(j, w, "installed.h5"), InputError);
+}
+
+TEST(PileCapsuleTip, ATipElementNarrowerThanTheWallIsAnInputError) {
+  World w = three_materials();
+  add_box(w, 3.0, 2.5);
+  PileSpec s = capsule_tip_pile(0.01, 0.02, 1);  // radius 0.01 = t/2: no wider than the plate
+  try {
+    make_layout(s, measure_chamber(w), kPile, "scene.json");
+    FAIL() << "a tip element no wider than the wall was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "pile.element_radius");
+  }
+  EXPECT_EQ(default_scene({"pile.wall_model=capsule_tip"}).pile.wall_model, "capsule_tip");
+}
+
+// Discs at rest at known overlaps: under the tip element (R_p and R_p_cap, the bare spring k_n δ
+// straight up), on the upper tip element's inner side above its centre (R_p, not cap), on the inner
+// plate above the tip elements (face), all read with the drawing's own roles.
+TEST(PileCapsuleTip, TipOnTheElementsFacesOnTheCapsules) {
+  ElementPipe o = element_pipe(three_materials(), capsule_tip_pile(0.03, 0.06, 1));
+  World& w = o.w;
+  const double rd = 0.03, dl = 1e-4, ce = o.tip + o.r;
+  add_disc(w, o.xl, ce - (o.r + rd - dl), rd);                       // straight under the left tip element
+  const double t = 30 * M_PI / 180, reach = o.r + rd - dl;
+  add_disc(w, o.xr - reach * std::cos(t), ce + reach * std::sin(t), rd);  // right tip element, inside, 30° up
+  const double xin = o.xl + 0.01 + rd - dl;                          // on the left plate's inner face, 0.5 m up
+  add_disc(w, xin, o.tip + 0.5, rd);
+  prepare(w);
+  const PileForces f = measure(w, o.L, 0);
+  const double k = kKn * dl;
+  EXPECT_NEAR(f.r_p_left, k, 1e-6 * k);
+  EXPECT_NEAR(f.r_p_right, -k * std::sin(t), 1e-6 * k);
+  EXPECT_NEAR(f.r_p_cap, k, 1e-6 * k);
+  EXPECT_NEAR(f.r_fi, 0.0, 1e-6 * k);  // the plate disc pushes horizontally
+  EXPECT_EQ(f.r_fo, 0.0);
+  // Inside (between the plates, above the tip): the plate disc and the one on the right tip element.
+  EXPECT_EQ(f.n_inside, 2);
+}
+
+// Discs pushed up along the plates faster than friction holds: μ k_n δ on each, inner and outer, and
+// the outer one within one diameter of the tip is also R_fe.
+TEST(PileCapsuleTip, SlidingOnThePlatesBooksToInnerAndOuterFriction) {
+  ElementPipe o = element_pipe(three_materials(), capsule_tip_pile());
+  World& w = o.w;
+  const double rd = 0.03, dl = 1e-4, half_t = 0.01;
+  const int inner = add_disc(w, o.xl + half_t + rd - dl, o.tip + 0.6, rd);
+  const int low = add_disc(w, o.xr + half_t + rd - dl, o.tip + 0.2, rd);
+  const int high = add_disc(w, o.xr + half_t + rd - dl, o.tip + 0.9, rd);
+  for (int b : {inner, low, high}) w.bvy[w.body_slot[b]] = 5.0;
+  prepare(w);
+  const PileForces f = measure(w, o.L, 0);
+  const double cap = std::tan(23 * M_PI / 180) * kKn * dl;
+  EXPECT_NEAR(f.r_fi, cap, 1e-6 * cap);
+  EXPECT_NEAR(f.r_fo, 2 * cap, 2e-6 * cap);
+  EXPECT_NEAR(f.r_fe, cap, 1e-6 * cap);
+  EXPECT_EQ(f.r_p, 0.0);
+}
+
+// Gravity reversed, a disc under the tip element comes to rest there: R_p is its weight.
+TEST(PileCapsuleTip, DiscPressedOnTheTipElementCarriesItsWeight) {
+  const Threads one(1);
+  World w0 = three_materials();
+  w0.params.gy = +9.81;
+  ElementPipe o = element_pipe(std::move(w0), capsule_tip_pile());
+  const double rd = 0.03;
+  const int d = add_disc(o.w, o.xr, o.tip - rd - 1e-4, rd);
+  advance(o.w, 4000);
+  const double m = o.w.bm[o.w.body_slot[d]];
+  const PileForces f = measure(o.w, o.L, 0);
+  EXPECT_NEAR(f.r_p, m * 9.81, 1e-9 * m * 9.81);
+  EXPECT_NEAR(f.r_p_right, m * 9.81, 1e-9 * m * 9.81);
+  EXPECT_EQ(f.r_fi, 0.0);
+  EXPECT_EQ(f.r_fo, 0.0);
+}
+
 // ---- the plug ------------------------------------------------------------------------------------
 
 // A stack of five discs of radius 0.05 inside the pipe, the lowest resting 0.02 m above the tip level:

@@ -21,6 +21,13 @@
 //    face when the soil element's centre lies on the axis side of the wall's centre line, else on the
 //    outer face. The inner faces are then r (not t/2) from the centre lines: the soil inside is
 //    between x_axis ± ((D − t)/2 − r).
+//  - "capsule_tip": the two drawings joined, one reading of "segment elements" with Table 1's 200 mm
+//    pile element: each wall is a capsule of radius t/2 (as "capsule") down to the centre of the
+//    highest of its tip_elements elements of radius r (as "elements", the lowest bottom at the tip
+//    level), so the shaft is the thin plate and only the tip is wide. The capsule's end cap lies
+//    inside that element (t/2 < r), so the tip is the elements' contacts, as with "elements"; a
+//    contact on a capsule is on the inner or outer face by its feature, as with "capsule". The inside
+//    is the shaft's, between x_axis ± (D/2 − t): soil above the tip elements is in the plug.
 //
 //     x_axis - D/2        x_axis + D/2
 //        |<--- D --->|                  left wall: centre line x = x_axis - (D - t)/2, inner side +x
@@ -73,15 +80,21 @@ struct Pipe {
   double elem_radius = 0;  // m (elements)
   double elem_pitch = 0;   // m (elements)
   int tip_elements = 1;    // lowest elements of each wall that are its tip (elements)
+  bool capsule_shaft = false;  // with elements: only the tip elements, the shaft a capsule per wall
   // Filled by add_piles: stable ids of the body and of the left and right wall segments (capsule), or
-  // of the tip element of each wall, whose n_wall elements have consecutive ids going up (elements).
+  // of the tip element of each wall, whose n_wall elements have consecutive ids going up (elements;
+  // with capsule_shaft both: n_wall = tip_elements elements and a capsule per wall).
   int body = -1, seg_left = -1, seg_right = -1;
   int elem_left = -1, elem_right = -1, n_wall = 0;
   bool joint() const { return role == PipeRole::Joint; }
   // Centre line of each wall from the axis, the drawn wall's half width, the inside's half width.
   double wall_offset() const { return 0.5 * (diameter - thickness); }
+  // The widest drawn part of a wall (its tip, the lowest point): half its width.
   double wall_half_width() const { return elements ? elem_radius : 0.5 * thickness; }
-  double inner_half_width() const { return elements ? wall_offset() - elem_radius : 0.5 * diameter - thickness; }
+  double inner_half_width() const {
+    return elements && !capsule_shaft ? wall_offset() - elem_radius : 0.5 * diameter - thickness;
+  }
+  bool has_segments() const { return !elements || capsule_shaft; }
 };
 
 struct PileLayout {
@@ -89,7 +102,7 @@ struct PileLayout {
   double diameter = 1.0, wall_thickness = 0.022, length = 12.0;  // main pipes, m
   double gap = 0.30;             // clear gap between neighbouring main pipes, m
   bool joints = false;
-  std::string wall_model = "capsule";  // "capsule" | "elements" (pile.wall_model)
+  std::string wall_model = "capsule";  // "capsule" | "elements" | "capsule_tip" (pile.wall_model)
   double ring_margin = 0.10, ring_window = 0.25;  // m, the window of the ring/core measure (PileSpec)
   int material = -1;             // material index of the pipe walls ("pile")
   std::size_t reported = 0;      // index into pipes of the reported pile (single, or the centre pile)
@@ -170,6 +183,10 @@ int lookup(const std::vector<int>& pipe_of_pile, int pile);
 inline bool inside_pipe(const PipeGeo& g, double x, double y, double ymax) {
   return x > g.xl && x < g.xr && y > g.tip && y <= ymax;
 }
+
+// The values pile.wall_model takes, and whether `s` is one of them.
+bool is_wall_model(const std::string& s);
+inline constexpr const char* kWallModels = "\"capsule\", \"elements\" or \"capsule_tip\"";
 
 // The pipe (position in layout.pipes) whose body has stable id `id`, -1 for none: a pile layout has
 // a handful of pipes, so a scan.
