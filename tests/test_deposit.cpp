@@ -6,6 +6,7 @@
 #include <omp.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -101,6 +102,7 @@ struct TinyBed {
   World world;
   std::string after_lift1;  // checkpoint path
   std::vector<std::string> log;
+  double wall_s = 0;  // wall time of deposit_bed
 };
 
 const TinyBed& tiny_bed() {
@@ -121,7 +123,9 @@ const TinyBed& tiny_bed() {
       st.meta["deposit"] = state;
       write_checkpoint(t.after_lift1, w, p, st);
     };
+    const auto t0 = std::chrono::steady_clock::now();
     t.world = deposit_bed(t.scene, t.templates, t.scene.seed, &t.report, h);
+    t.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     omp_set_num_threads(threads);
     return t;
   }();
@@ -155,6 +159,17 @@ TEST(DepositTiny, SettledByTheStatedCriterion) {
   }
   EXPECT_TRUE(t.world.ledger_set);
   EXPECT_LT(t.world.ledger.err_rel, 0.05);
+}
+
+// The world's phase timers cover the whole deposition, lift trims included (a trim builds a new World:
+// were its timers not carried over, only the last lift's steps would be counted). The steps are most of
+// a deposition's wall time; placing, trimming and measuring are the rest.
+TEST(DepositTiny, PhaseTimersCoverEveryLift) {
+  const TinyBed& t = tiny_bed();
+  const StepTimes& s = t.world.times;
+  const double stepped = s.neighbour + s.forces + s.integrate + s.guards;
+  EXPECT_GT(stepped, 0.6 * t.wall_s) << "phases " << stepped << " s of " << t.wall_s << " s";
+  EXPECT_LE(stepped, t.wall_s);
 }
 
 TEST(DepositTiny, PorosityInA2DClumpRange) {

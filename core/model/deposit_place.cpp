@@ -144,6 +144,7 @@ World without_bodies(const World& w, const std::vector<char>& drop) {
   out.step = w.step;
   out.time = w.time;
   out.n_rebuilds = w.n_rebuilds;
+  out.times = w.times;  // the wall time spent so far stays the stage's (the trims do not reset it)
   out.ledger = w.ledger;
   out.ledger_set = w.ledger_set;
   out.ledger_ref_visc = w.ledger_ref_visc;
