@@ -969,6 +969,92 @@ TEST(PileCapsuleTip, DiscPressedOnTheTipElementCarriesItsWeight) {
   EXPECT_EQ(f.r_fo, 0.0);
 }
 
+// ---- driving speed against the overlap guard -------------------------------------------------------
+
+// A disc at rest struck head-on by the tip of a kinematic capsule wall moving at v (no gravity, no
+// dashpots): the largest overlap is v·√(m/k_n), the undamped oscillator's amplitude, whatever dt.
+TEST(ImpactOverlap, TipStrikingADiscAtRestFollowsTheClosedForm) {
+  const Threads one(1);
+  for (double dt : {kDt / 4, kDt / 16}) {  // ≈ 80 and 320 steps per contact
+    World w = three_materials(std::tan(23 * M_PI / 180), std::tan(23 * M_PI / 180), 0.0, 0.0);
+    w.params.gy = 0;
+    w.params.dt = dt;
+    w.params.max_overlap_ratio = 2.0;
+    add_box(w, 3.0, 2.5);
+    PileLayout L = make_layout(small_pile(0.4, 0.02), measure_chamber(w), kPile);
+    const double tip = 1.0, r = 0.03, v = 4.0;
+    const double xl = L.pipes[0].x - L.pipes[0].wall_offset();
+    const int d = add_disc(w, xl, tip - r - 1e-3, r);
+    add_piles(w, L, tip);
+    set_pile_velocity(w, L, 0.0, -v);
+    prepare(w);
+    const double m = w.bm[w.body_slot[d]], expect = v * std::sqrt(m / kKn);
+    double largest = 0;
+    const int n = static_cast<int>(2e-3 / dt);  // 1 mm of approach, then the contact (0.9 ms)
+    for (int i = 0; i < n; ++i) {
+      step_once(w);
+      const double wall_tip = w.by[w.body_slot[L.pipes[0].body]];  // the cap's lowest point
+      largest = std::max(largest, (w.by[w.body_slot[d]] + r) - wall_tip);  // slots move on a re-sort
+    }
+    EXPECT_NEAR(largest, expect, 0.01 * expect) << "dt " << dt;
+    // The prediction the installation stage checks: the same closed form over the smallest element.
+    const ImpactOverlap io = impact_overlap(w, kPile, v, 0.5);
+    EXPECT_EQ(io.bodies, 1u);
+    EXPECT_NEAR(io.median, expect / r, 1e-12);
+  }
+}
+
+// Over a bed of discs and clumps the median grain decides: a disc of radius r and density ρ gives
+// v·√(ρπ/k_n) whatever r; a clump of two equal discs √2 times that.
+TEST(ImpactOverlap, MedianOverTheBedAndTheSpeedAtTheLimit) {
+  World w = three_materials();
+  add_box(w, 3.0, 2.5);
+  for (int i = 0; i < 3; ++i) add_disc(w, 0.5 + 0.2 * i, 0.5, 0.02 + 0.01 * i);
+  for (int i = 0; i < 2; ++i) add_clump(w, 0.5 + 0.3 * i, 1.0, 0.0, 0.03, 0.03);
+  const double v = 10.0, disc = v * std::sqrt(kRho * M_PI / kKn);
+  const ImpactOverlap io = impact_overlap(w, kPile, v, 0.5);
+  EXPECT_EQ(io.bodies, 5u);
+  EXPECT_NEAR(io.median, disc, 1e-12 * disc);
+  EXPECT_NEAR(io.speed_at_limit, v * 0.5 / disc, 1e-9 * v);
+}
+
+// The installation refuses, before any step, a speed whose median impact overlap exceeds the limit,
+// naming pile.install_speed and the largest speed the bed takes; a raised limit lets it run.
+TEST(ImpactOverlap, InstallationRefusesASpeedAboveTheLimitUnlessItIsRaised) {
+  const Threads one(1);
+  const World& bed = small_bed();
+  const ImpactOverlap io = impact_overlap(bed, kPile, 1.0, 0.5);
+  ASSERT_GT(io.speed_at_limit, 1.0);
+  auto try_install = [&](double speed, double limit) {
+    World w = bed;
+    w.params.max_overlap_ratio = limit;
+    PileSpec ps = small_pile();
+    ps.install_speed = speed;
+    ps.install_depth = 0.1;
+    const Chamber ch = measure_chamber(w);
+    PileLayout L = make_layout(ps, ch, kPile);
+    StageState st;
+    begin_install(w, L, st, ps, measure_surface(w, ch), "scene.json");
+  };
+  try {
+    try_install(1.1 * io.speed_at_limit, 0.5);
+    FAIL() << "a speed above the impact limit was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "pile.install_speed");
+    EXPECT_NE(std::string(e.what()).find("numerics.max_overlap_ratio"), std::string::npos) << e.what();
+  }
+  EXPECT_NO_THROW(try_install(0.9 * io.speed_at_limit, 0.5));
+  EXPECT_NO_THROW(try_install(1.1 * io.speed_at_limit, 1.0));
+  // The scene carries the limit (numerics.max_overlap_ratio) and refuses one outside (0, 2].
+  EXPECT_DOUBLE_EQ(default_scene({"numerics.max_overlap_ratio=1.0"}).numerics.max_overlap_ratio, 1.0);
+  try {
+    default_scene({"numerics.max_overlap_ratio=3"});
+    FAIL() << "an overlap limit beyond the diameter was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "numerics.max_overlap_ratio");
+  }
+}
+
 // ---- the plug ------------------------------------------------------------------------------------
 
 // A stack of five discs of radius 0.05 inside the pipe, the lowest resting 0.02 m above the tip level:

@@ -352,7 +352,9 @@ double gather_kick(World& w, bool kick, bool fuse) {
                         "explosive overlap: " + fmt_g(worst) + " of the smaller radius (limit " +
                             fmt_g(w.params.max_overlap_ratio) + ") between an element of radius " +
                             fmt_g(w.el[c.a].r) + " m and " + partner + " (contact key " + std::to_string(w.ckey[wk]) +
-                            "); reduce dt or the driving speed");
+                            "); an impact's overlap is v·√(m/k_n) whatever dt: lower the speed of what strikes it (the driving "
+                            "speed), or dt where it is near the critical step, or raise the limit knowingly "
+                            "(numerics.max_overlap_ratio)");
 }
 
 // A NaN spreads through the contacts within a step: the bodies touching a bad one get a non-finite

@@ -1,3 +1,4 @@
+#include "core/engine/world.hpp"
 #include "core/model/scene.hpp"
 
 #include <fstream>
@@ -89,7 +90,7 @@ namespace {
 // The top-level fields: name, seed, gravity, skin, and the materials object kept as JSON (scene_material_table
 // reads it).
 void read_top(const Reader& r, const json& j, const std::string& file, Scene& s) {
-  r.only(j, "", {"name", "seed", "gravity", "skin", "materials", "chamber", "particles", "deposit", "pile", "cure", "load", "description"});
+  r.only(j, "", {"name", "seed", "gravity", "skin", "materials", "chamber", "particles", "deposit", "pile", "cure", "load", "numerics", "description"});
   r.field(j, "", "name", s.name);
   if (j.contains("seed")) {
     if (!j["seed"].is_number_unsigned() && !(j["seed"].is_number_integer() && j["seed"].get<long long>() >= 0))
@@ -181,6 +182,13 @@ void read_load(const Reader& r, LoadSpec& out) {
   r.field(c, "load", "record_every", out.record_every);
 }
 
+void read_numerics(const Reader& r, NumericsSpec& out) {
+  const json& c = r.section("numerics");
+  r.only(c, "numerics", {"max_overlap_ratio", "allow_unstable_dt"});
+  r.field(c, "numerics", "max_overlap_ratio", out.max_overlap_ratio);
+  r.field(c, "numerics", "allow_unstable_dt", out.allow_unstable_dt);
+}
+
 // Ranges: one message per bad field (the first in this order).
 void check_ranges(const std::string& file, const Scene& s) {
   positive(file, "gravity", s.gravity);
@@ -210,6 +218,9 @@ void check_ranges(const std::string& file, const Scene& s) {
   if (s.pile.layout != "single" && s.pile.layout != "three")
     throw InputError(file, "pile.layout", "\"single\" or \"three\"", s.pile.layout);
   if (s.pile.wall_thickness >= s.pile.diameter / 2) throw InputError(file, "pile.wall_thickness", "less than half the diameter");
+  if (!(s.numerics.max_overlap_ratio > 0 && s.numerics.max_overlap_ratio <= 2))
+    throw InputError(file, "numerics.max_overlap_ratio", "a number in (0, 2] (an overlap of the smaller radius)",
+                     std::to_string(s.numerics.max_overlap_ratio));
   if (!(s.pile.gap >= 0)) throw InputError(file, "pile.gap", "a number >= 0");
   if (s.pile.wall_model != "capsule" && s.pile.wall_model != "elements" && s.pile.wall_model != "capsule_tip")
     throw InputError(file, "pile.wall_model", "\"capsule\", \"elements\" or \"capsule_tip\"", s.pile.wall_model);
@@ -246,6 +257,7 @@ Scene read_scene(const json& j0, const std::string& file, const std::vector<std:
   read_pile(r, s.pile);
   read_cure(r, s.cure);
   read_load(r, s.load);
+  read_numerics(r, s.numerics);
   check_ranges(file, s);
 
   s.canonical = to_json(s);
@@ -279,6 +291,11 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
   return scene_from_json(j, path, overrides);
 }
 
+void apply_numerics(SimParams& p, const NumericsSpec& n) {
+  p.max_overlap_ratio = n.max_overlap_ratio;
+  p.allow_unstable_dt = n.allow_unstable_dt;
+}
+
 Scene default_scene(const std::vector<std::string>& overrides) { return scene_from_json(json::object(), "defaults", overrides); }
 
 json to_json(const Scene& s) {
@@ -309,6 +326,8 @@ json to_json(const Scene& s) {
                 {"record_every", s.cure.record_every}}},
       {"load", {{"settlement", s.load.settlement}, {"rate", s.load.rate}, {"dt", s.load.dt},
                 {"record_every", s.load.record_every}}},
+      {"numerics", {{"max_overlap_ratio", s.numerics.max_overlap_ratio},
+                    {"allow_unstable_dt", s.numerics.allow_unstable_dt}}},
   };
 }
 

@@ -12,6 +12,8 @@
 
 namespace pilebed {
 
+struct SimParams;
+
 struct ChamberSpec {
   double width = 20.0;              // m (not printed in the study; 20 m gives its particle count)
   double bearing_thickness = 15.0;  // m, layer 2 (N = 50)
@@ -83,6 +85,15 @@ struct LoadSpec {
   double record_every = 1e-3; // m of settlement between records
 };
 
+// Numerical limits of every stage (SimParams): the guard's overlap limit and the time-step override.
+// An impact's largest overlap is v·√(m/k_n) whatever the step (a contact-law matter, not dt), so the
+// overlap limit, not dt, decides which driving speeds a bed can take: raise it only knowingly (the
+// soft-contact model is far from a grain's stiffness beyond a fraction of its radius).
+struct NumericsSpec {
+  double max_overlap_ratio = 0.5;  // overlap / smaller radius that stops a run (SimParams::max_overlap_ratio)
+  bool allow_unstable_dt = false;  // accept dt above dt_safety x the critical step (stability studies)
+};
+
 struct Scene {
   std::string name = "paper";
   std::uint64_t seed = 1;
@@ -95,11 +106,15 @@ struct Scene {
   PileSpec pile;
   CureSpec cure;
   LoadSpec load;
+  NumericsSpec numerics;
 
   nlohmann::json canonical;  // the scene as read, overrides applied, defaults filled in
   std::string digest;        // of canonical.dump()
   std::string source;        // file it came from ("" for defaults)
 };
+
+// The scene's numerical limits into the world's parameters (every stage, before it steps).
+void apply_numerics(SimParams& p, const NumericsSpec& n);
 
 // Reads a scene file (JSON; unknown keys are errors, so typos do not pass
 // silently) and applies overrides "section.key=value" (value parsed as JSON,

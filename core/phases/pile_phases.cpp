@@ -204,6 +204,27 @@ void check_install(const PileLayout& L, const PileSpec& spec, double surface_y, 
                      num(spec.length));
 }
 
+ImpactOverlap impact_overlap(const World& w, int pile_mat, double v, double limit) {
+  std::vector<double> ratio;
+  for (std::size_t b = 0; b < w.n_bodies(); ++b) {
+    if (w.bkind[b] != BodyKind::Dynamic || !(w.bm[b] > 0)) continue;
+    double worst = 0;
+    for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
+      const double kn = w.pair(pile_mat, w.el[k].mat).kn;
+      if (kn > 0) worst = std::max(worst, v * std::sqrt(w.bm[b] / kn) / w.el[k].r);
+    }
+    ratio.push_back(worst);
+  }
+  ImpactOverlap o;
+  o.bodies = ratio.size();
+  if (ratio.empty()) return o;
+  const auto mid = ratio.begin() + static_cast<std::ptrdiff_t>(ratio.size() / 2);
+  std::nth_element(ratio.begin(), mid, ratio.end());
+  o.median = *mid;
+  o.speed_at_limit = o.median > 0 ? v * limit / o.median : std::numeric_limits<double>::infinity();
+  return o;
+}
+
 Phase begin_install(World& w, PileLayout& L, StageState& st, const PileSpec& spec, double surface_y,
                     const std::string& file) {
   check_install(L, spec, surface_y, file);
@@ -217,6 +238,15 @@ Phase begin_install(World& w, PileLayout& L, StageState& st, const PileSpec& spe
                      "a tip target below the soil under the pile (the soil reaches " + num(tip0) +
                          " m; the target is " + num(target) + " m: is the bed's surface height right?)",
                      num(spec.install_depth));
+  const ImpactOverlap io = impact_overlap(w, L.material, spec.install_speed, w.params.max_overlap_ratio);
+  if (io.median > w.params.max_overlap_ratio)
+    throw InputError(file, "pile.install_speed",
+                     "a speed at which a grain struck by the tip overlaps it by at most numerics.max_overlap_ratio = " +
+                         num(w.params.max_overlap_ratio) + " of its radius: v·√(m/k_n) / r, the head-on impact's, is " +
+                         num(io.median) + " for the median of the bed's " + std::to_string(io.bodies) +
+                         " grains (whatever dt), so at most " + num(io.speed_at_limit) +
+                         " m/s; or raise numerics.max_overlap_ratio knowingly",
+                     num(spec.install_speed));
   add_piles(w, L, tip0);
   // A whole number of steps at a speed at most the nominal one ends exactly at the target depth.
   const std::int64_t n = steps_for(dist, spec.install_speed * spec.dt);

@@ -42,6 +42,20 @@ struct Phase {
 // (layout_to_json plus surface_y) and meta["install"]. InputError for a tip that would end within one
 // diameter of the chamber bottom (pile.install_depth) or a pipe whose top would not stay one diameter
 // above the surface (pile.length).
+// The largest overlap a head-on impact of the tip at speed v gives a grain at rest: v·√(m/k_n) (undamped,
+// the grain's whole mass; the kinematic wall does not slow down) over the radius of its smallest element,
+// k_n the law of the pile material with that element's. `median` over the free bodies; `speed_at_limit`
+// the speed at which the median reaches `limit`.
+struct ImpactOverlap {
+  double median = 0;
+  double speed_at_limit = 0;
+  std::size_t bodies = 0;
+};
+ImpactOverlap impact_overlap(const World& w, int pile_material, double v, double limit);
+
+// Refuses (InputError on pile.install_speed, before any step) a speed at which the median grain's impact
+// overlap exceeds w.params.max_overlap_ratio: half the grains the tip meets would trip the overlap guard
+// at the first touch whatever dt (numerics.max_overlap_ratio raises the limit, knowingly).
 Phase begin_install(World& w, PileLayout& layout, StageState& st, const PileSpec& spec, double surface_y,
                     const std::string& file = "scene");
 // The checks of begin_install that need no World: a stage runs them before it opens its log and index row.
