@@ -264,16 +264,17 @@ PileLayout make_layout(const PileSpec& s, const Chamber& ch, int mat, const std:
   } else {
     throw InputError(file, "pile.layout", "\"single\" or \"three\"", s.layout);
   }
-  if (s.wall_model != "capsule" && s.wall_model != "elements")
-    throw InputError(file, "pile.wall_model", "\"capsule\" or \"elements\"", s.wall_model);
+  if (s.wall_model != "capsule" && s.wall_model != "elements" && s.wall_model != "capsule_tip")
+    throw InputError(file, "pile.wall_model", "\"capsule\", \"elements\" or \"capsule_tip\"", s.wall_model);
   L.wall_model = s.wall_model;
   L.ring_margin = s.ring_margin;
   L.ring_window = s.ring_window;
-  if (s.wall_model == "elements") {
+  if (s.wall_model == "elements" || s.wall_model == "capsule_tip") {
     if (!(s.element_radius > 0 && s.element_pitch > 0 && s.element_pitch <= 2 * s.element_radius))
       throw InputError(file, "pile.element_pitch", "a positive number at most 2 pile.element_radius", num(s.element_pitch));
     for (Pipe& p : L.pipes) {
       p.elements = true;
+      p.capsule_shaft = s.wall_model == "capsule_tip";
       p.elem_radius = p.joint() ? s.joint_element_radius : s.element_radius;
       p.elem_pitch = p.joint() ? s.element_pitch * (s.joint_element_radius / s.element_radius) : s.element_pitch;
       p.tip_elements = s.tip_elements;
@@ -331,7 +332,8 @@ void add_piles(World& w, PileLayout& L, double tip_y) {
       // Two rows of elements on the wall centre lines, the lowest bottoms at the tip level, as many as
       // fit below the pipe top; the left wall's ids first, each wall's from its tip up.
       const double off = p.wall_offset(), r = p.elem_radius;
-      const int n = 1 + static_cast<int>(std::floor((p.length - 2 * r) / p.elem_pitch + 1e-9));
+      const int n = p.capsule_shaft ? p.tip_elements
+                                    : 1 + static_cast<int>(std::floor((p.length - 2 * r) / p.elem_pitch + 1e-9));
       std::vector<double> ox, oy, rr(2 * static_cast<std::size_t>(n), r);
       std::vector<int> mm(2 * static_cast<std::size_t>(n), L.material);
       for (int side = 0; side < 2; ++side)
@@ -346,20 +348,21 @@ void add_piles(World& w, PileLayout& L, double tip_y) {
       p.n_wall = n;
       p.elem_left = first;
       p.elem_right = first + n;
-      continue;
+      if (!p.capsule_shaft) continue;
+    } else {
+      // A kinematic body: its mass plays no part in the motion or the ledger, so none is given.
+      p.body = w.add_body(BodyKind::Kinematic, p.x, tip_y, 0.0, 0.0, 0.0, {}, {}, {}, {});
+      w.bpile[w.body_slot[p.body]] = p.pile;
     }
-    // A kinematic body: its mass plays no part in the motion or the ledger, so none is given.
-    p.body = w.add_body(BodyKind::Kinematic, p.x, tip_y, 0.0, 0.0, 0.0, {}, {}, {}, {});
-    const int slot = w.body_slot[p.body];
-    w.bpile[slot] = p.pile;
     const double off = 0.5 * (p.diameter - p.thickness), ht = 0.5 * p.thickness;
+    const double bottom = p.capsule_shaft ? p.elem_radius + (p.tip_elements - 1) * p.elem_pitch : ht;
     for (int side = 0; side < 2; ++side) {
       Segment s;
       s.body = p.body;
       s.ax = side == 0 ? -off : off;
       s.bx = s.ax;
       s.ay = p.length - ht;  // top end: the cap's highest point at the pipe top
-      s.by = ht;             // bottom end: the cap's lowest point at the tip level (body y)
+      s.by = bottom;         // bottom end: the cap's lowest point at the tip level (body y)
       s.half_t = ht;
       s.mat = L.material;
       s.pile = p.pile;
@@ -392,7 +395,8 @@ json layout_to_json(const PileLayout& L) {
                      {"thickness", p.thickness}, {"length", p.length}, {"body", p.body},
                      {"seg_left", p.seg_left}, {"seg_right", p.seg_right}, {"elements", p.elements},
                      {"elem_radius", p.elem_radius}, {"elem_pitch", p.elem_pitch}, {"tip_elements", p.tip_elements},
-                     {"elem_left", p.elem_left}, {"elem_right", p.elem_right}, {"n_wall", p.n_wall}});
+                     {"elem_left", p.elem_left}, {"elem_right", p.elem_right}, {"n_wall", p.n_wall},
+                     {"capsule_shaft", p.capsule_shaft}});
   return json{{"kind", L.kind},
               {"diameter", L.diameter},
               {"wall_thickness", L.wall_thickness},
@@ -444,7 +448,7 @@ PileLayout layout_from_json(const json& j, const World& w, const std::string& fi
   // Layouts written before the element wall model have capsule walls and no ring window keys.
   if (j.contains("wall_model")) {
     L.wall_model = r.text(j, "wall_model", ".");
-    if (L.wall_model != "capsule" && L.wall_model != "elements")
+    if (L.wall_model != "capsule" && L.wall_model != "elements" && L.wall_model != "capsule_tip")
       throw InputError(file, where + ".wall_model", "\"capsule\" or \"elements\"", L.wall_model);
     L.ring_margin = r.number(j, "ring_margin", ".");
     L.ring_window = r.number(j, "ring_window", ".");
@@ -482,6 +486,10 @@ PileLayout layout_from_json(const json& j, const World& w, const std::string& fi
       p.elem_left = static_cast<int>(r.integer(q, "elem_left", at));
       p.elem_right = static_cast<int>(r.integer(q, "elem_right", at));
       p.n_wall = static_cast<int>(r.integer(q, "n_wall", at));
+      if (q.contains("capsule_shaft")) {
+        if (!q["capsule_shaft"].is_boolean()) throw InputError(file, where + at + "capsule_shaft", "true or false");
+        p.capsule_shaft = q["capsule_shaft"].get<bool>();
+      }
     }
     if (p.pile < 0) throw InputError(file, where + at + "pile", "an index >= 0", std::to_string(p.pile));
     if (!(p.diameter > 2 * p.thickness && p.thickness > 0 && p.length > 0))
@@ -500,7 +508,8 @@ PileLayout layout_from_json(const json& j, const World& w, const std::string& fi
       if (!ok)
         throw InputError(file, where + at + "elem_left/elem_right/n_wall",
                          "the consecutive element ids of the two walls of body " + std::to_string(p.body));
-    } else {
+    }
+    if (p.has_segments()) {
       for (int sid : {p.seg_left, p.seg_right})
         if (sid < 0 || static_cast<std::size_t>(sid) >= w.segs.size() || w.segs[sid].body != p.body ||
             w.segs[sid].pile != p.pile)

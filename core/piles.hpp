@@ -78,6 +78,7 @@ struct Pipe {
   double elem_radius = 0;  // m (elements)
   double elem_pitch = 0;   // m (elements)
   int tip_elements = 1;    // lowest elements of each wall that are its tip (elements)
+  bool capsule_shaft = false;  // with elements: only the tip elements, the shaft a capsule per wall
   // Filled by add_piles: stable ids of the body and of the left and right wall segments (capsule), or
   // of the tip element of each wall, whose n_wall elements have consecutive ids going up (elements).
   int body = -1, seg_left = -1, seg_right = -1;
@@ -86,7 +87,10 @@ struct Pipe {
   // Centre line of each wall from the axis, the drawn wall's half width, the inside's half width.
   double wall_offset() const { return 0.5 * (diameter - thickness); }
   double wall_half_width() const { return elements ? elem_radius : 0.5 * thickness; }
-  double inner_half_width() const { return elements ? wall_offset() - elem_radius : 0.5 * diameter - thickness; }
+  double inner_half_width() const {
+    return elements && !capsule_shaft ? wall_offset() - elem_radius : 0.5 * diameter - thickness;
+  }
+  bool has_segments() const { return !elements || capsule_shaft; }
 };
 
 struct PileLayout {

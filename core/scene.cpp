@@ -205,7 +205,7 @@ Scene scene_from_json(const json& j0, const std::string& file, const std::vector
     throw InputError(file, "pile.layout", "\"single\" or \"three\"", s.pile.layout);
   if (s.pile.wall_thickness >= s.pile.diameter / 2) throw InputError(file, "pile.wall_thickness", "less than half the diameter");
   if (!(s.pile.gap >= 0)) throw InputError(file, "pile.gap", "a number >= 0");
-  if (s.pile.wall_model != "capsule" && s.pile.wall_model != "elements")
+  if (s.pile.wall_model != "capsule" && s.pile.wall_model != "elements" && s.pile.wall_model != "capsule_tip")
     throw InputError(file, "pile.wall_model", "\"capsule\" or \"elements\"", s.pile.wall_model);
   positive(file, "pile.element_radius", s.pile.element_radius);
   positive(file, "pile.joint_element_radius", s.pile.joint_element_radius);
