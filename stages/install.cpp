@@ -1,4 +1,4 @@
-// pilebed-install: places the pile layout (single open pile or three-pile row with joint pipes) above
+// pilebed-install: places the pile layout (a row of open pipes with joint pipes, pile.layout) above
 // the consolidated bed and drives it to pile.install_depth below the bed surface, recording the
 // driving resistance by role against depth (SPEC §3, §4). Reads stage "deposit", writes stage "install".
 //
@@ -73,9 +73,9 @@ std::vector<Metric> install_metrics(const World& w, const PileLayout& L, const S
 
 int main(int argc, char** argv) {
   return pilebed::run_stage_main("install", [&]() -> int {
-    CLI::App app{"Install the piles: place the layout of the scene's pile section (single open pile or three-pile "
-                 "row) just above the bed and drive it to pile.install_depth, recording the driving resistance by "
-                 "role (tip, inner and outer faces) against depth.",
+    CLI::App app{"Install the piles: place the layout of the scene's pile section (the row of pipes pile.layout "
+                 "names: single, three, row<N>) just above the bed and drive it to pile.install_depth, recording "
+                 "the driving resistance by role (tip, inner and outer faces) against depth.",
                  "pilebed-install"};
     StageOptions opt;
     add_stage_options(app, opt, true);

@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <string>
 
 namespace {
@@ -46,6 +47,26 @@ TEST(ExitCodes, AMissingInputIsExit2AndWritesNothing) {
     EXPECT_EQ(run(c), 2) << c;
     EXPECT_FALSE(fs::exists(out)) << c;
   }
+  fs::remove_all(dir);
+}
+
+// A pile.layout that names no row: exit 2 from the scene check, before the input is read, naming the scene
+// file and the field; nothing written.
+TEST(ExitCodes, AnUnknownPileLayoutIsExit2NamingTheFileAndField) {
+  if (!fs::exists(fs::path(PILEBED_BINARY_DIR) / "pilebed-install")) GTEST_SKIP() << "pilebed-install not built";
+  const fs::path dir = fs::temp_directory_path() / ("pilebed_layout_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string scene = (fs::path(PILEBED_SOURCE_DIR) / "workflows" / "scales" / "tiny.json").string();
+  const std::string out = (dir / "out.h5").string(), err = (dir / "err.txt").string();
+  const std::string c = "pilebed-install --scene " + scene + " --set pile.layout=four --in " + (dir / "bed.h5").string() +
+                        " --out " + out;
+  const int rc = std::system((std::string(PILEBED_BINARY_DIR) + "/" + c + " >/dev/null 2>" + err).c_str());
+  EXPECT_EQ(WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, 2) << c;
+  std::ifstream in(err);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find(scene + ": pile.layout: expected"), std::string::npos) << text;
+  EXPECT_NE(text.find("four"), std::string::npos) << text;
+  EXPECT_FALSE(fs::exists(out)) << c;
   fs::remove_all(dir);
 }
 

@@ -219,10 +219,15 @@ TEST(PileLayout, ThreePileRowWithJoints) {
   ASSERT_EQ(L.pipes.size(), 5u);
   EXPECT_EQ(L.reported, 1u);
   const double sp = s.diameter + s.gap;
-  const double xs[] = {3.0 - sp, 3.0, 3.0 + sp, 3.0 - sp / 2, 3.0 + sp / 2};
+  // To the bit: the axes the three-pile row was placed at before rows were general (xc - sp, xc, xc + sp,
+  // joints at xc -/+ 0.5 sp), so that the study's cases keep their numbers.
+  const double xc = measure_chamber(w).centre();
+  const double xs[] = {xc - sp, xc, xc + sp, xc - 0.5 * sp, xc + 0.5 * sp};
+  const double near[] = {2.58, 3.0, 3.42, 2.79, 3.21};  // 0.42 m axis to axis
   const PipeRole roles[] = {PipeRole::Left, PipeRole::Centre, PipeRole::Right, PipeRole::Joint, PipeRole::Joint};
   for (int i = 0; i < 5; ++i) {
-    EXPECT_NEAR(L.pipes[i].x, xs[i], 1e-12);
+    EXPECT_NEAR(L.pipes[i].x, near[i], 1e-12);
+    EXPECT_EQ(L.pipes[i].x, xs[i]);
     EXPECT_EQ(L.pipes[i].role, roles[i]);
     EXPECT_EQ(L.pipes[i].pile, i);
   }
@@ -236,6 +241,156 @@ TEST(PileLayout, ThreePileRowWithJoints) {
   EXPECT_NEAR((jr.wax + jr.half_t) - (jl.wax - jl.half_t), s.joint_diameter, 1e-12);
   EXPECT_NEAR(0.5 * (jl.wax + jr.wax), 0.5 * (lr.wax + cl.wax), 1e-12);
   for (const Pipe& p : L.pipes) EXPECT_DOUBLE_EQ(tip_level(w, p), 0.8);
+}
+
+// A row of five: axes D + gap = 0.42 m apart centred on the chamber's x = 5, a joint in each of the
+// four gaps, main pipes piles 0..4 left to right, then joints 5..8; the middle pipe is reported.
+TEST(PileLayout, FivePileRowWithJoints) {
+  World w = three_materials();
+  add_box(w, 10.0, 2.0);
+  PileSpec s = small_pile();
+  s.layout = "row5";
+  s.gap = 0.12;
+  PileLayout L = make_layout(s, measure_chamber(w), kPile);
+  ASSERT_EQ(L.pipes.size(), 9u);
+  EXPECT_EQ(L.kind, "row5");
+  EXPECT_TRUE(L.joints);
+  EXPECT_EQ(L.reported, 2u);
+  EXPECT_EQ(L.pipes[L.reported].pile, 2);
+  const double xs[] = {4.16, 4.58, 5.0, 5.42, 5.84, 4.37, 4.79, 5.21, 5.63};
+  const PipeRole roles[] = {PipeRole::Left,  PipeRole::Other, PipeRole::Centre, PipeRole::Other, PipeRole::Right,
+                            PipeRole::Joint, PipeRole::Joint, PipeRole::Joint,  PipeRole::Joint};
+  for (int i = 0; i < 9; ++i) {
+    EXPECT_NEAR(L.pipes[i].x, xs[i], 1e-12) << i;
+    EXPECT_EQ(L.pipes[i].role, roles[i]) << i;
+    EXPECT_EQ(L.pipes[i].pile, i) << i;
+    EXPECT_DOUBLE_EQ(L.pipes[i].diameter, i < 5 ? 0.3 : 0.08) << i;
+    EXPECT_DOUBLE_EQ(L.pipes[i].thickness, i < 5 ? 0.04 : 0.01) << i;
+  }
+  EXPECT_STREQ(to_string(L.pipes[1].role), "other");
+  add_piles(w, L, 0.8);
+  for (int i = 0; i < 4; ++i) {
+    // The clear gap between neighbours' outer faces, and the joint pipe centred in it.
+    const Segment& a = w.segs[L.pipes[i].seg_right];
+    const Segment& b = w.segs[L.pipes[i + 1].seg_left];
+    EXPECT_NEAR((b.wax - b.half_t) - (a.wax + a.half_t), 0.12, 1e-12) << i;
+    const Segment& jl = w.segs[L.pipes[5 + i].seg_left];
+    const Segment& jr = w.segs[L.pipes[5 + i].seg_right];
+    EXPECT_NEAR(0.5 * (jl.wax + jr.wax), 0.5 * (a.wax + b.wax), 1e-12) << i;
+    EXPECT_EQ(w.bpile[w.body_slot[L.pipes[5 + i].body]], 5 + i);
+  }
+  for (const Pipe& p : L.pipes) EXPECT_DOUBLE_EQ(tip_level(w, p), 0.8);
+
+  // The layout as pilebed-install writes it into the checkpoint, as text, read back the same.
+  const PileLayout back = layout_from_json(nlohmann::json::parse(layout_to_json(L).dump()), w, "test");
+  EXPECT_EQ(back.kind, "row5");
+  EXPECT_EQ(back.reported, 2u);
+  EXPECT_TRUE(back.joints);
+  ASSERT_EQ(back.pipes.size(), 9u);
+  for (int i = 0; i < 9; ++i) {
+    EXPECT_EQ(back.pipes[i].pile, i);
+    EXPECT_EQ(back.pipes[i].role, roles[i]);
+    EXPECT_EQ(back.pipes[i].x, L.pipes[i].x);
+    EXPECT_EQ(back.pipes[i].body, L.pipes[i].body);
+    EXPECT_EQ(back.pipes[i].seg_left, L.pipes[i].seg_left);
+    EXPECT_EQ(back.pipes[i].seg_right, L.pipes[i].seg_right);
+  }
+}
+
+// Even rows report the left of the two middle pipes; "single" and "row1" are one pipe, "row3" the
+// three-pile row.
+TEST(PileLayout, RowsOfOneToFourPipes) {
+  World w = three_materials();
+  add_box(w, 10.0, 2.0);
+  PileSpec s = small_pile();
+  s.gap = 0.12;
+  s.joints = false;
+  struct Row {
+    const char* layout;
+    std::size_t reported;
+    std::vector<double> xs;
+    std::vector<PipeRole> roles;
+  };
+  const Row rows[] = {
+      {"single", 0, {5.0}, {PipeRole::Single}},
+      {"row1", 0, {5.0}, {PipeRole::Single}},
+      {"row2", 0, {4.79, 5.21}, {PipeRole::Centre, PipeRole::Right}},
+      {"row3", 1, {4.58, 5.0, 5.42}, {PipeRole::Left, PipeRole::Centre, PipeRole::Right}},
+      {"row4", 1, {4.37, 4.79, 5.21, 5.63}, {PipeRole::Left, PipeRole::Centre, PipeRole::Other, PipeRole::Right}},
+  };
+  for (const Row& r : rows) {
+    s.layout = r.layout;
+    const PileLayout L = make_layout(s, measure_chamber(w), kPile);
+    ASSERT_EQ(L.pipes.size(), r.xs.size()) << r.layout;
+    EXPECT_EQ(L.reported, r.reported) << r.layout;
+    EXPECT_FALSE(L.joints) << r.layout;
+    for (std::size_t i = 0; i < r.xs.size(); ++i) {
+      EXPECT_NEAR(L.pipes[i].x, r.xs[i], 1e-12) << r.layout << " " << i;
+      EXPECT_EQ(L.pipes[i].role, r.roles[i]) << r.layout << " " << i;
+    }
+  }
+  // Joints need two pipes: a single pipe with pile.joints has none.
+  s.joints = true;
+  s.layout = "row1";
+  EXPECT_EQ(make_layout(s, measure_chamber(w), kPile).pipes.size(), 1u);
+  s.layout = "row2";
+  const PileLayout two = make_layout(s, measure_chamber(w), kPile);
+  ASSERT_EQ(two.pipes.size(), 3u);
+  EXPECT_NEAR(two.pipes[2].x, 5.0, 1e-12);
+  EXPECT_EQ(two.pipes[2].pile, 2);
+}
+
+TEST(PileLayout, ALayoutValueThatNamesNoRowIsAnInputError) {
+  World w = three_materials();
+  add_box(w, 10.0, 2.0);
+  PileSpec s = small_pile();
+  for (const char* bad : {"four", "row", "row0", "row05", "row100", "Row5", "row5 ", "row-1", "rows", ""}) {
+    s.layout = bad;
+    try {
+      make_layout(s, measure_chamber(w), kPile, "scene.json");
+      ADD_FAILURE() << "pile.layout \"" << bad << "\" was accepted";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.file(), "scene.json");
+      EXPECT_EQ(e.field(), "pile.layout");
+      EXPECT_NE(std::string(e.what()).find("row<N>"), std::string::npos) << e.what();
+    }
+  }
+  // The scene reader refuses it first, naming the file and the field, and keeps a row's name as given.
+  try {
+    scene_from_json(nlohmann::json::parse(R"({"pile": {"layout": "four"}})"), "scene.json");
+    ADD_FAILURE() << "a scene with pile.layout \"four\" was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.file(), "scene.json");
+    EXPECT_EQ(e.field(), "pile.layout");
+    EXPECT_NE(std::string(e.what()).find("four"), std::string::npos) << e.what();
+  }
+  const Scene sc = scene_from_json(nlohmann::json::parse(R"({"pile": {"layout": "row5"}})"), "scene.json");
+  EXPECT_EQ(sc.pile.layout, "row5");
+  EXPECT_EQ(sc.canonical["pile"]["layout"], "row5");
+  EXPECT_EQ(layout_pipe_count("row5"), 5);
+  EXPECT_EQ(layout_pipe_count("row99"), 99);
+  EXPECT_EQ(layout_pipe_count("three"), 3);
+}
+
+// Five 0.3 m pipes 0.12 m apart are 1.98 m wide and need 2 D = 0.6 m beside them: 3.18 m.
+TEST(PileLayout, ARowTooWideForTheChamberIsRefused) {
+  World w = three_materials();
+  add_box(w, 3.1, 2.0);
+  PileSpec s = small_pile();
+  s.layout = "row5";
+  s.gap = 0.12;
+  try {
+    make_layout(s, measure_chamber(w), kPile, "scene.json");
+    FAIL() << "a 1.98 m row of five in a 3.1 m chamber was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.file(), "scene.json");
+    EXPECT_EQ(e.field(), "pile.layout");
+    EXPECT_NE(std::string(e.what()).find("3.18 m for the row5 layout (1.98 m of pipes)"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("chamber.width"), std::string::npos) << e.what();
+  }
+  World wide = three_materials();
+  add_box(wide, 3.2, 2.0);
+  EXPECT_NO_THROW(make_layout(s, measure_chamber(wide), kPile));
 }
 
 TEST(PileLayout, ALayoutThatDoesNotFitIsRefused) {

@@ -152,7 +152,7 @@ def main():
                 lm = meta(f"{cc}/loaded.h5")
                 im = meta(f"{ci}/installed.h5")
                 piles = lm["load"]["summary"]["piles"]
-                k = next(i for i, p in enumerate(piles) if p.get("role") in ("single", "centre"))
+                k = int(lm["piles"]["reported"])  # the layout's reported pipe (position in its pipes)
                 pile = piles[k]["at_0.1D"]
                 plug = im["install"]["plug"][k]
                 mt = metrics(index, "load")

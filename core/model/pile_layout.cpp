@@ -55,15 +55,17 @@ const char* to_string(PipeRole r) {
     case PipeRole::Centre: return "centre";
     case PipeRole::Right: return "right";
     case PipeRole::Joint: return "joint";
+    case PipeRole::Other: return "other";
   }
   return "?";
 }
 
 namespace {
 PipeRole pipe_role_from(const std::string& s, const std::string& file, const std::string& where) {
-  for (PipeRole r : {PipeRole::Single, PipeRole::Left, PipeRole::Centre, PipeRole::Right, PipeRole::Joint})
+  for (PipeRole r :
+       {PipeRole::Single, PipeRole::Left, PipeRole::Centre, PipeRole::Right, PipeRole::Other, PipeRole::Joint})
     if (s == to_string(r)) return r;
-  throw InputError(file, where, "one of single, left, centre, right, joint", s);
+  throw InputError(file, where, "one of single, left, centre, right, other, joint", s);
 }
 }  // namespace
 
@@ -137,76 +139,78 @@ double measure_surface(const World& w, const Chamber& c) {
   return m ? s / m : c.bottom;
 }
 
-PileLayout make_layout(const PileSpec& s, const Chamber& ch, int mat, const std::string& file, double k) {
-  if (mat < 0) throw InputError(file, "materials", "a material for the pipe walls (\"pile\")");
-  if (!(s.diameter > 0)) throw InputError(file, "pile.diameter", "a positive number", num(s.diameter));
-  if (!(s.wall_thickness > 0 && 2 * s.wall_thickness < s.diameter))
-    throw InputError(file, "pile.wall_thickness", "a positive number less than half the diameter", num(s.wall_thickness));
-  PileLayout L;
-  L.kind = s.layout;
-  L.diameter = s.diameter;
-  L.wall_thickness = s.wall_thickness;
-  L.length = s.length;
-  L.gap = s.gap;
-  L.material = mat;
-  L.chamber = ch;
-  const double xc = ch.centre(), D = s.diameter, t = s.wall_thickness;
-  if (s.layout == "single") {
-    L.pipes.push_back(Pipe{0, PipeRole::Single, xc, D, t, s.length});
-    L.reported = 0;
-  } else if (s.layout == "three") {
-    const double sp = D + s.gap;  // axis to axis
-    L.pipes.push_back(Pipe{0, PipeRole::Left, xc - sp, D, t, s.length});
-    L.pipes.push_back(Pipe{1, PipeRole::Centre, xc, D, t, s.length});
-    L.pipes.push_back(Pipe{2, PipeRole::Right, xc + sp, D, t, s.length});
-    L.reported = 1;
-    if (s.joints) {
-      if (!(s.joint_diameter > 0 && s.joint_diameter <= s.gap))
-        throw InputError(file, "pile.joint_diameter", "a positive number at most pile.gap", num(s.joint_diameter));
-      if (!(s.joint_thickness > 0 && 2 * s.joint_thickness < s.joint_diameter))
-        throw InputError(file, "pile.joint_thickness", "a positive number less than half pile.joint_diameter",
-                         num(s.joint_thickness));
-      L.joints = true;
-      L.pipes.push_back(Pipe{3, PipeRole::Joint, xc - 0.5 * sp, s.joint_diameter, s.joint_thickness, s.length});
-      L.pipes.push_back(Pipe{4, PipeRole::Joint, xc + 0.5 * sp, s.joint_diameter, s.joint_thickness, s.length});
-    }
-  } else {
-    throw InputError(file, "pile.layout", "\"single\" or \"three\"", s.layout);
+namespace {
+
+// The reported pile of a row of n main pipes, by position (0 = leftmost): the middle pipe, and of an even
+// row the left of the two middle ones (n = 4: the second).
+int reported_in_row(int n) { return (n - 1) / 2; }
+
+// The role of main pipe i of a row of n: the only pipe is "single"; in a row the reported pipe is "centre"
+// (also when it is the left end, n = 2), the other two ends "left" and "right", the pipes between "other".
+PipeRole row_role(int i, int n) {
+  if (n == 1) return PipeRole::Single;
+  if (i == reported_in_row(n)) return PipeRole::Centre;
+  if (i == 0) return PipeRole::Left;
+  if (i == n - 1) return PipeRole::Right;
+  return PipeRole::Other;
+}
+
+// The row of n main pipes, their axes D + gap apart and centred on xc, piles 0..n-1 left to right; with
+// joints (n >= 2), a joint pipe centred in each gap, piles n..2n-2 left to right. An axis lies a whole or
+// half number of spacings from xc, exact in binary, so "three" keeps its bits: xc - sp, xc, xc + sp and
+// joints at xc -/+ sp/2.
+void add_row(PileLayout& L, const PileSpec& s, double xc, int n, const std::string& file) {
+  const double D = s.diameter, t = s.wall_thickness, sp = D + s.gap;  // sp: axis to axis
+  const double first = -0.5 * (n - 1);                                // pipe 0's axis, in spacings from xc
+  for (int i = 0; i < n; ++i) L.pipes.push_back(Pipe{i, row_role(i, n), xc + (first + i) * sp, D, t, s.length});
+  L.reported = static_cast<std::size_t>(reported_in_row(n));
+  if (!s.joints || n < 2) return;
+  if (!(s.joint_diameter > 0 && s.joint_diameter <= s.gap))
+    throw InputError(file, "pile.joint_diameter", "a positive number at most pile.gap", num(s.joint_diameter));
+  if (!(s.joint_thickness > 0 && 2 * s.joint_thickness < s.joint_diameter))
+    throw InputError(file, "pile.joint_thickness", "a positive number less than half pile.joint_diameter",
+                     num(s.joint_thickness));
+  L.joints = true;
+  for (int i = 0; i + 1 < n; ++i)
+    L.pipes.push_back(
+        Pipe{n + i, PipeRole::Joint, xc + (first + i + 0.5) * sp, s.joint_diameter, s.joint_thickness, s.length});
+}
+
+// The element wall models (pile.wall_model "elements" or "capsule_tip"): each pipe's walls as rows of
+// elements, a joint pipe's of its own radius and a pitch scaled with it.
+void draw_elements(PileLayout& L, const PileSpec& s, const std::string& file) {
+  if (!(s.element_radius > 0 && s.element_pitch > 0 && s.element_pitch <= 2 * s.element_radius))
+    throw InputError(file, "pile.element_pitch", "a positive number at most 2 pile.element_radius", num(s.element_pitch));
+  for (Pipe& p : L.pipes) {
+    p.elements = true;
+    p.capsule_shaft = s.wall_model == "capsule_tip";
+    p.elem_radius = p.joint() ? s.joint_element_radius : s.element_radius;
+    p.elem_pitch = p.joint() ? s.element_pitch * (s.joint_element_radius / s.element_radius) : s.element_pitch;
+    p.tip_elements = s.tip_elements;
+    const char* field = p.joint() ? "pile.joint_element_radius" : "pile.element_radius";
+    if (!(p.elem_radius > 0 && p.inner_half_width() > 0))
+      throw InputError(file, field,
+                       "a radius that leaves the pipe an inside: less than (diameter - thickness) / 2 = " +
+                           num(p.wall_offset()) + " m",
+                       num(p.elem_radius));
+    if (!(2 * p.elem_radius < p.length))
+      throw InputError(file, field, "a radius less than half the pipe length", num(p.elem_radius));
+    if (p.capsule_shaft && !(p.elem_radius > 0.5 * p.thickness && 2 * p.elem_radius + (s.tip_elements - 1) * p.elem_pitch < p.length))
+      throw InputError(file, field,
+                       "with pile.wall_model \"capsule_tip\", a tip element wider than the wall (radius > " +
+                           num(0.5 * p.thickness) + " m) whose tip_elements fit below the pipe top",
+                       num(p.elem_radius));
   }
-  if (!is_wall_model(s.wall_model)) throw InputError(file, "pile.wall_model", kWallModels, s.wall_model);
-  L.wall_model = s.wall_model;
-  L.ring_margin = s.ring_margin;
-  L.ring_window = s.ring_window;
-  if (s.wall_model == "elements" || s.wall_model == "capsule_tip") {
-    if (!(s.element_radius > 0 && s.element_pitch > 0 && s.element_pitch <= 2 * s.element_radius))
-      throw InputError(file, "pile.element_pitch", "a positive number at most 2 pile.element_radius", num(s.element_pitch));
-    for (Pipe& p : L.pipes) {
-      p.elements = true;
-      p.capsule_shaft = s.wall_model == "capsule_tip";
-      p.elem_radius = p.joint() ? s.joint_element_radius : s.element_radius;
-      p.elem_pitch = p.joint() ? s.element_pitch * (s.joint_element_radius / s.element_radius) : s.element_pitch;
-      p.tip_elements = s.tip_elements;
-      const char* field = p.joint() ? "pile.joint_element_radius" : "pile.element_radius";
-      if (!(p.elem_radius > 0 && p.inner_half_width() > 0))
-        throw InputError(file, field,
-                         "a radius that leaves the pipe an inside: less than (diameter - thickness) / 2 = " +
-                             num(p.wall_offset()) + " m",
-                         num(p.elem_radius));
-      if (!(2 * p.elem_radius < p.length))
-        throw InputError(file, field, "a radius less than half the pipe length", num(p.elem_radius));
-      if (p.capsule_shaft && !(p.elem_radius > 0.5 * p.thickness && 2 * p.elem_radius + (s.tip_elements - 1) * p.elem_pitch < p.length))
-        throw InputError(file, field,
-                         "with pile.wall_model \"capsule_tip\", a tip element wider than the wall (radius > " +
-                             num(0.5 * p.thickness) + " m) whose tip_elements fit below the pipe top",
-                         num(p.elem_radius));
-    }
-  }
+}
+
+// The row must keep k main-pipe diameters between its outermost outer faces and the chamber sides.
+void check_clearance(const PileLayout& L, const PileSpec& s, const Chamber& ch, double k, const std::string& file) {
   double lo = std::numeric_limits<double>::infinity(), hi = -lo;
   for (const Pipe& p : L.pipes) {
     lo = std::min(lo, p.x - 0.5 * p.diameter);
     hi = std::max(hi, p.x + 0.5 * p.diameter);
   }
-  const double need = k * D;
+  const double need = k * s.diameter;
   if (lo - ch.left < need || ch.right - hi < need)
     throw InputError(file, "pile.layout",
                      "outer faces at least " + num(k) + " D = " + num(need) + " m from each chamber side, i.e. an inside "
@@ -215,6 +219,32 @@ PileLayout make_layout(const PileSpec& s, const Chamber& ch, int mat, const std:
                      "an inside width of " + num(ch.width()) + " m (" + ch.source + ", x = " + num(ch.left) + " to " +
                      num(ch.right) + ") leaving " + num(lo - ch.left) + " and " + num(ch.right - hi) +
                      " m; widen chamber.width or reduce pile.diameter / pile.gap");
+}
+
+}  // namespace
+
+PileLayout make_layout(const PileSpec& s, const Chamber& ch, int mat, const std::string& file, double k) {
+  if (mat < 0) throw InputError(file, "materials", "a material for the pipe walls (\"pile\")");
+  if (!(s.diameter > 0)) throw InputError(file, "pile.diameter", "a positive number", num(s.diameter));
+  if (!(s.wall_thickness > 0 && 2 * s.wall_thickness < s.diameter))
+    throw InputError(file, "pile.wall_thickness", "a positive number less than half the diameter", num(s.wall_thickness));
+  const int n = layout_pipe_count(s.layout);
+  if (n == 0) throw InputError(file, "pile.layout", kPileLayouts, s.layout);
+  PileLayout L;
+  L.kind = s.layout;
+  L.diameter = s.diameter;
+  L.wall_thickness = s.wall_thickness;
+  L.length = s.length;
+  L.gap = s.gap;
+  L.material = mat;
+  L.chamber = ch;
+  add_row(L, s, ch.centre(), n, file);
+  if (!is_wall_model(s.wall_model)) throw InputError(file, "pile.wall_model", kWallModels, s.wall_model);
+  L.wall_model = s.wall_model;
+  L.ring_margin = s.ring_margin;
+  L.ring_window = s.ring_window;
+  if (s.wall_model == "elements" || s.wall_model == "capsule_tip") draw_elements(L, s, file);
+  check_clearance(L, s, ch, k, file);
   return L;
 }
 

@@ -66,7 +66,9 @@ Chamber measure_chamber(const World& w);
 // sizes, the highest element top in each column, averaged. m.
 double measure_surface(const World& w, const Chamber& c);
 
-enum class PipeRole : std::uint8_t { Single, Left, Centre, Right, Joint };
+// A main pipe's place in its row (make_layout: the only pipe is single; in a row the reported pipe is
+// centre, the ends left and right, any pipe between them other), or a joint pipe.
+enum class PipeRole : std::uint8_t { Single, Left, Centre, Right, Joint, Other };
 const char* to_string(PipeRole r);
 
 struct Pipe {
@@ -98,16 +100,16 @@ struct Pipe {
 };
 
 struct PileLayout {
-  std::string kind = "single";  // "single" | "three"
+  std::string kind = "single";  // pile.layout as given: "single", "three", "row<N>"
   double diameter = 1.0, wall_thickness = 0.022, length = 12.0;  // main pipes, m
   double gap = 0.30;             // clear gap between neighbouring main pipes, m
   bool joints = false;
   std::string wall_model = "capsule";  // "capsule" | "elements" | "capsule_tip" (pile.wall_model)
   double ring_margin = 0.10, ring_window = 0.25;  // m, the window of the ring/core measure (PileSpec)
   int material = -1;             // material index of the pipe walls ("pile")
-  std::size_t reported = 0;      // index into pipes of the reported pile (single, or the centre pile)
+  std::size_t reported = 0;      // index into pipes of the reported pile (the middle pipe; even rows: left of the two)
   Chamber chamber;
-  std::vector<Pipe> pipes;       // main pipes left to right (piles 0, 1, 2), then joints (3, 4)
+  std::vector<Pipe> pipes;       // N main pipes left to right (piles 0..N-1), then joints (N..2N-2)
 };
 
 // The smallest clear distance between the outermost outer face and a chamber side, in main-pipe
@@ -115,10 +117,13 @@ struct PileLayout {
 // calibration-chamber rule (the study's 20 m chamber leaves 9.5 D beside a single pile).
 inline constexpr double kMinSideClearanceD = 2.0;
 
-// From the scene's pile section: the single pipe at the chamber centre, or the three-pile row (pipes
-// D + gap apart, joint pipes centred in each gap, all tips at one level, same length). `file` names
-// the scene in errors. InputError on field "pile.layout" for a row that does not keep
-// min_clearance_D · D from both sides (the message gives the limit and what the row needs), on
+// From the scene's pile section: the row of N main pipes that pile.layout names (layout_pipe_count:
+// "single" N = 1, "three" N = 3, "row<N>"), centred in the chamber, axes D + gap apart, all tips at one
+// level, same length; main pipes are piles 0..N-1 left to right. With pile.joints and N >= 2, a joint pipe
+// centred in each of the N - 1 gaps: piles N..2N-2 left to right. The reported pile is the middle pipe, of
+// an even row the left of the two middle ones (N = 4: pile 1); roles as PipeRole says. `file` names the
+// scene in errors. InputError on field "pile.layout" for a value that names no row, and for a row that does
+// not keep min_clearance_D · D from both sides (the message gives the limit and what the row needs), on
 // "pile.joint_thickness" for a joint pipe with no inside, on "pile.element_radius" for elements that leave
 // a pipe no inside.
 PileLayout make_layout(const PileSpec& spec, const Chamber& chamber, int pile_material,

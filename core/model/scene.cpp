@@ -207,8 +207,7 @@ void check_ranges(const std::string& file, const Scene& s) {
     positive(file, f, v);
   if (!(s.deposit.settle_damping_ratio >= 0 && s.deposit.settle_damping_ratio < 1))
     throw InputError(file, "deposit.settle_damping_ratio", "a number in [0, 1)");
-  if (s.pile.layout != "single" && s.pile.layout != "three")
-    throw InputError(file, "pile.layout", "\"single\" or \"three\"", s.pile.layout);
+  if (layout_pipe_count(s.pile.layout) == 0) throw InputError(file, "pile.layout", kPileLayouts, s.pile.layout);
   if (s.pile.wall_thickness >= s.pile.diameter / 2) throw InputError(file, "pile.wall_thickness", "less than half the diameter");
   if (!(s.pile.gap >= 0)) throw InputError(file, "pile.gap", "a number >= 0");
   if (s.pile.wall_model != "capsule" && s.pile.wall_model != "elements" && s.pile.wall_model != "capsule_tip")
@@ -222,7 +221,7 @@ void check_ranges(const std::string& file, const Scene& s) {
                      "a positive number at most 2 pile.element_radius (touching or overlapping elements: no gap for soil)",
                      std::to_string(s.pile.element_pitch));
   if (s.pile.tip_elements < 1) throw InputError(file, "pile.tip_elements", "an integer >= 1", std::to_string(s.pile.tip_elements));
-  if (s.pile.joints && s.pile.layout == "three") {
+  if (s.pile.joints && layout_pipe_count(s.pile.layout) >= 2) {
     positive(file, "pile.joint_diameter", s.pile.joint_diameter);
     positive(file, "pile.joint_thickness", s.pile.joint_thickness);
     if (s.pile.joint_diameter > s.pile.gap) throw InputError(file, "pile.joint_diameter", "at most pile.gap (the joint sits in the gap)");
@@ -277,6 +276,21 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
     throw InputError(path, "JSON", "numbers a double can hold", e.what());  // 1e999, say
   }
   return scene_from_json(j, path, overrides);
+}
+
+int layout_pipe_count(const std::string& layout) {
+  if (layout == "single") return 1;
+  if (layout == "three") return 3;
+  // "row<N>": one or two digits after "row", the first not 0, so that each row has one spelling (and one
+  // scene digest). Two digits at most: kMaxRowPipes.
+  static_assert(kMaxRowPipes == 99);
+  if (layout.size() < 4 || layout.size() > 5 || layout.compare(0, 3, "row") != 0 || layout[3] == '0') return 0;
+  int n = 0;
+  for (std::size_t i = 3; i < layout.size(); ++i) {
+    if (layout[i] < '0' || layout[i] > '9') return 0;
+    n = 10 * n + (layout[i] - '0');
+  }
+  return n;
 }
 
 Scene default_scene(const std::vector<std::string>& overrides) { return scene_from_json(json::object(), "defaults", overrides); }

@@ -39,12 +39,13 @@ struct DepositSpec {
 };
 
 struct PileSpec {
-  std::string layout = "single";     // "single" | "three"
+  // The row of main pipes (layout_pipe_count): "single" (one pipe), "three" (three), "row<N>" (N, e.g. "row5").
+  std::string layout = "single";
   double diameter = 1.0;             // m, outer
   double wall_thickness = 0.022;     // m
   double length = 12.0;              // m
-  double gap = 0.30;                 // m, clear gap between neighbouring pipes (three-pile row)
-  bool joints = true;                // joint pipes centred in each gap
+  double gap = 0.30;                 // m, clear gap between neighbouring pipes of a row
+  bool joints = true;                // joint pipes centred in each gap (rows of two pipes or more)
   double joint_diameter = 0.165;     // m
   double joint_thickness = 0.011;    // m
   double install_depth = 7.0;        // m below the bed surface, tip
@@ -111,5 +112,14 @@ Scene default_scene(const std::vector<std::string>& overrides = {});
 Scene scene_from_json(const nlohmann::json& j, const std::string& name, const std::vector<std::string>& overrides = {});
 
 nlohmann::json to_json(const Scene& s);
+
+// pile.layout names a row of main pipes: "single" is one pipe, "three" three, "row<N>" N (a decimal N from 1
+// to kMaxRowPipes without a leading zero: "row5"; "row1" and "row3" are the same rows as "single" and
+// "three"). The number of main pipes, 0 for any other value. A value, not a closed list of names: a case of
+// workflows/cases.tsv asks for a row in its one layout column.
+inline constexpr int kMaxRowPipes = 99;
+int layout_pipe_count(const std::string& layout);
+inline constexpr const char* kPileLayouts =
+    "\"single\", \"three\" or \"row<N>\" with N from 1 to 99 main pipes (e.g. \"row5\")";
 
 }  // namespace pilebed
