@@ -176,7 +176,7 @@ std::int64_t begin_index_row(Index& index, const Options& cli, const ShapeSet& s
   const bool generated = cli.outlines.empty();
   const std::string& source = set.source;
   RunRecord r;
-  r.stage = Stage::fit;
+  r.stage = to_string(Stage::fit);
   r.input_digest = set.source_digest;
   r.output_path = cli.out;
   r.threads = threads;

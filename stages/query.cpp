@@ -34,7 +34,7 @@ Table lineage_table(const std::vector<pilebed::RunRecord>& runs) {
                "wall_time_s", "steps", "threads", "seed", "git_revision", "input_digest", "output_digest",
                "output_path", "message"};
   for (const auto& r : runs) {
-    t.rows.push_back({number(std::optional<std::int64_t>(r.run_id)), text(std::string(to_string(r.stage))),
+    t.rows.push_back({number(std::optional<std::int64_t>(r.run_id)), text(r.stage),
                       text(r.case_record ? r.case_record->name : ""), text(r.case_record ? r.case_record->scale : ""),
                       number(r.parent_run_id), text(std::string(to_string(r.status))), text(r.started_at),
                       text(r.ended_at), number(r.wall_time_s), number(r.steps), number(r.threads), number(r.seed),
@@ -63,7 +63,7 @@ int main(int argc, char** argv) {
 
   std::string stage, case_name, status;
   auto* runs = app.add_subcommand("runs", "runs, oldest first");
-  runs->add_option("--stage", stage, "only this stage (fit, deposit, install, cure, load)");
+  runs->add_option("--stage", stage, "only this stage (fit, deposit, install, cure, load, or another name the index holds)");
   runs->add_option("--case", case_name, "only this case (e.g. single_open)");
   runs->add_option("--status", status, "only this status (running, ok, failed)");
   auto* cases = app.add_subcommand("cases", "cases with their number of runs");
@@ -98,7 +98,7 @@ int main(int argc, char** argv) {
     Index index(index_path, Index::Mode::read_only);
     Table result;
     if (*runs) {
-      if (!stage.empty()) stage_from_string(stage, "--stage");
+      if (!stage.empty()) check_stage_name(stage, "--stage");
       result = index.query(
           "SELECT r.run_id, r.stage, c.name AS case_name, c.scale, r.parent_run_id, r.status, r.started_at,"
           " r.wall_time_s, r.steps, r.threads, r.output_path"

@@ -204,7 +204,7 @@ std::vector<Parameter> many_parameters(int first, int n) {
 std::int64_t a_run(Index& ix) {
   RunRecord r;
   r.case_record = CaseRecord{"faults", "tiny", ""};
-  r.stage = Stage::load;
+  r.stage = to_string(Stage::load);
   r.output_path = "loaded.h5";
   return ix.begin_run(r);
 }

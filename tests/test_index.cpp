@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 #include <signal.h>
+#include <sqlite3.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -68,7 +69,7 @@ std::int64_t count(const Index& ix, const std::string& sql) { return std::stoll(
 
 RunRecord run_of(Stage stage, std::optional<std::int64_t> parent, std::optional<CaseRecord> c = std::nullopt) {
   RunRecord r;
-  r.stage = stage;
+  r.stage = to_string(stage);
   r.parent_run_id = parent;
   r.case_record = std::move(c);
   return r;
@@ -83,6 +84,7 @@ std::int64_t add_load(Index& ix, std::int64_t parent, const std::string& case_na
   Capacity c;
   c.pile_index = role == PileRole::single ? 0 : 1;
   c.role = role;
+  c.reported = true;
   c.kind = CapacityKind::at_0_1D;
   c.settlement_m = 0.1;
   c.r_p = r_p;
@@ -93,8 +95,8 @@ std::int64_t add_load(Index& ix, std::int64_t parent, const std::string& case_na
   std::vector<Capacity> caps{c};
   if (role == PileRole::centre) {  // neighbours must not be mistaken for the reported pile
     Capacity left = c, right = c;
-    left.pile_index = 0, left.role = PileRole::left, left.r_p *= 3;
-    right.pile_index = 2, right.role = PileRole::right, right.r_p *= 5;
+    left.pile_index = 0, left.role = PileRole::left, left.reported = false, left.r_p *= 3;
+    right.pile_index = 2, right.role = PileRole::right, right.reported = false, right.r_p *= 5;
     caps.push_back(left);
     caps.push_back(right);
   }
@@ -115,6 +117,73 @@ void expect_input_error_naming(const std::string& path, F&& f, const std::string
       EXPECT_NE(std::string(e.what()).find(also), std::string::npos) << e.what();
     }
   }
+}
+
+// A script run on the file by SQLite itself, as an older build would have written it (foreign keys are
+// not enforced on this connection).
+void sqlite_script(const std::string& path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr), SQLITE_OK);
+  char* err = nullptr;
+  EXPECT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &err), SQLITE_OK) << (err ? err : "");
+  sqlite3_free(err);
+  sqlite3_close(db);
+}
+
+// The first column of the first row of a query, read by SQLite itself (an index this build refuses to read).
+std::string sqlite_value(const std::string& path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  std::string out = "no row";
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) == SQLITE_OK) {
+    sqlite3_stmt* st = nullptr;
+    if (sqlite3_prepare_v2(db, sql.c_str(), -1, &st, nullptr) == SQLITE_OK && sqlite3_step(st) == SQLITE_ROW)
+      out = reinterpret_cast<const char*>(sqlite3_column_text(st, 0));
+    sqlite3_finalize(st);
+  }
+  sqlite3_close(db);
+  return out;
+}
+
+// Every object of the schema as SQLite stores it (rootpages left out: they depend on the history).
+std::string schema_objects(const Index& ix) {
+  const Table t = ix.query("SELECT type, name, tbl_name, sql FROM sqlite_master ORDER BY type, name");
+  std::string out;
+  for (std::size_t r = 0; r < t.rows.size(); ++r)
+    out += cell(t, r, "type") + " " + cell(t, r, "name") + " on " + cell(t, r, "tbl_name") + ": " + cell(t, r, "sql") +
+           "\n";
+  return out;
+}
+
+// An index of schema version 1 as that version's pipeline left it: the two branches single_open and
+// three_open on one bed, a failed run deleted afterwards (so the run ids handed out go past those kept),
+// and a ledger, a parameter and a metric.
+void write_version1_index(const std::string& path) {
+  sqlite_script(path, "BEGIN;\n" + read_file(fs::path(PILEBED_SOURCE_DIR) / "tests" / "fixtures" / "index_v1.sql") + R"(
+INSERT INTO cases (case_id, name, scale) VALUES (1, 'single_open', 'tiny'), (2, 'three_open', 'tiny');
+INSERT INTO runs (run_id, case_id, stage, parent_run_id, status, started_at, ended_at, output_digest) VALUES
+  (1, NULL, 'fit', NULL, 'ok', '2024-05-01T10:00:00.000Z', '2024-05-01T10:01:00.000Z', 'shapes'),
+  (2, NULL, 'deposit', 1, 'ok', '2024-05-01T10:02:00.000Z', '2024-05-01T10:03:00.000Z', 'bed'),
+  (3, 1, 'install', 2, 'ok', '2024-05-01T10:04:00.000Z', '2024-05-01T10:05:00.000Z', 'i1'),
+  (4, 1, 'cure', 3, 'ok', '2024-05-01T10:06:00.000Z', '2024-05-01T10:07:00.000Z', 'c1'),
+  (5, 1, 'load', 4, 'ok', '2024-05-01T10:08:00.000Z', '2024-05-01T10:09:00.000Z', 'l1'),
+  (6, 2, 'install', 2, 'ok', '2024-05-01T10:10:00.000Z', '2024-05-01T10:11:00.000Z', 'i3'),
+  (7, 2, 'cure', 6, 'ok', '2024-05-01T10:12:00.000Z', '2024-05-01T10:13:00.000Z', 'c3'),
+  (8, 2, 'load', 7, 'ok', '2024-05-01T10:14:00.000Z', '2024-05-01T10:15:00.000Z', 'l3'),
+  (9, NULL, 'fit', NULL, 'failed', '2024-05-01T10:16:00.000Z', '2024-05-01T10:17:00.000Z', NULL);
+DELETE FROM runs WHERE run_id = 9;
+INSERT INTO parameters (run_id, name, value, unit) VALUES (5, 'pile.layout', '"single"', '');
+INSERT INTO metrics (run_id, name, value, unit) VALUES (5, 'q_u', 123.5, 'kN/m2');
+INSERT INTO capacities (run_id, pile_index, role, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe) VALUES
+  (5, 0, 'single', 'at_0.1D', 0.075, 2.5e7, 2.0e6, 1.0e6, 2.9e6, 5.0e5),
+  (5, 0, 'single', 'max', 0.07, 2.6e7, 2.0e6, 1.0e6, 2.9e6, 5.0e5),
+  (8, 0, 'left', 'at_0.1D', 0.075, 3.0e7, 1.0e6, 0.5e6, 1.4e6, 2.0e5),
+  (8, 1, 'centre', 'at_0.1D', 0.075, 2.0e7, 1.0e6, 0.5e6, 1.4e6, 2.0e5),
+  (8, 2, 'right', 'at_0.1D', 0.075, 3.5e7, 1.0e6, 0.5e6, 1.4e6, 2.0e5),
+  (8, 1, 'centre', 'max', 0.06, 2.2e7, 1.0e6, 0.5e6, 1.4e6, 2.0e5);
+INSERT INTO ledger (run_id, stage, step, time_s, E_pot, E_kin, E_strain, D_visc, D_fric, W_boundary, err_abs, err_rel)
+  VALUES (2, 'deposit', 0, 0.0, 10, 0, 0, 0, 0, 0, 0, 0), (2, 'deposit', 100, 0.01, 9, 0.5, 0.25, 0.1, 0.1, 0, 0.05, 0.005);
+COMMIT;
+)");
 }
 
 }  // namespace
@@ -145,6 +214,86 @@ TEST(IndexSchema, MigrationsMatchFiles) {
     }
   }
   EXPECT_EQ(files, expected);
+}
+
+// Version 1 to 2: the stage CHECKs gone, capacities.reported filled by version 1's rule (role single or
+// centre), the views on the flag; every row kept, the run ids going on past the deleted run, and the
+// schema the same, object for object, as a fresh file's.
+TEST_F(IndexTest, MigratesAVersion1Index) {
+  const std::string old = file("v1.sqlite");
+  write_version1_index(old);
+  ASSERT_EQ(sqlite_value(old, "SELECT MAX(version) FROM schema_version"), "1");
+  expect_input_error_naming(old, [&] { Index reader(old, Index::Mode::read_only); }, "migrate");
+
+  Index ix(old);
+  EXPECT_EQ(ix.schema_version(), 2);
+  const Table versions = ix.query("SELECT version FROM schema_version ORDER BY version");
+  ASSERT_EQ(versions.rows.size(), 2u);
+  EXPECT_EQ(cell(versions, 1, "version"), "2");
+  {
+    Index fresh(file("fresh.sqlite"));
+    EXPECT_EQ(schema_objects(ix), schema_objects(fresh));
+  }
+  EXPECT_EQ(cell(ix.query("PRAGMA foreign_keys"), 0, "foreign_keys"), "1");
+  EXPECT_EQ(cell(ix.query("PRAGMA legacy_alter_table"), 0, "legacy_alter_table"), "0");
+
+  const Table runs = ix.query("SELECT run_id, stage, parent_run_id, case_id, status, ended_at FROM runs ORDER BY run_id");
+  ASSERT_EQ(runs.rows.size(), 8u);
+  const char* stages[] = {"fit", "deposit", "install", "cure", "load", "install", "cure", "load"};
+  const char* parents[] = {"NULL", "1", "2", "3", "4", "2", "6", "7"};
+  for (std::size_t i = 0; i < 8; ++i) {
+    EXPECT_EQ(cell(runs, i, "run_id"), std::to_string(i + 1));
+    EXPECT_EQ(cell(runs, i, "stage"), stages[i]);
+    EXPECT_EQ(cell(runs, i, "parent_run_id"), parents[i]);
+    EXPECT_EQ(cell(runs, i, "status"), "ok");
+  }
+  EXPECT_EQ(cell(runs, 7, "ended_at"), "2024-05-01T10:15:00.000Z");
+  EXPECT_EQ(cell(runs, 7, "case_id"), "2");
+
+  const Table caps = ix.query("SELECT run_id, pile_index, kind, role, reported, R_t FROM capacities ORDER BY rowid");
+  ASSERT_EQ(caps.rows.size(), 6u);
+  const char* reported[] = {"1", "1", "0", "1", "0", "1"};  // single, single, left, centre, right, centre
+  const double r_t[] = {2.85e7, 2.95e7, 3.17e7, 2.17e7, 3.67e7, 2.37e7};  // R_p + (R_fi + W) + R_fe
+  for (std::size_t i = 0; i < 6; ++i) {
+    EXPECT_EQ(cell(caps, i, "reported"), reported[i]) << i;
+    EXPECT_NEAR(number(caps, i, "R_t"), r_t[i], 1e-6) << i;
+  }
+  EXPECT_EQ(cell(caps, 3, "role"), "centre");
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM ledger WHERE stage = 'deposit' AND run_id = 2"), 2);
+  EXPECT_EQ(number(ix.query("SELECT err_rel FROM ledger WHERE step = 100"), 0, "err_rel"), 0.005);
+  EXPECT_EQ(cell(ix.query("SELECT value FROM parameters WHERE run_id = 5"), 0, "value"), "\"single\"");
+  EXPECT_EQ(number(ix.query("SELECT value FROM metrics WHERE run_id = 5"), 0, "value"), 123.5);
+
+  // Table 2 as version 1 showed it: the single pile, and the centre pile of the row (not its neighbours).
+  const Table t = ix.query("SELECT case_name, R_t, R_p, R_t_ratio FROM table2 ORDER BY load_run_id");
+  ASSERT_EQ(t.rows.size(), 2u);
+  EXPECT_EQ(cell(t, 0, "case_name"), "single_open");
+  EXPECT_NEAR(number(t, 0, "R_t"), 2.8e7, 1e-6);
+  EXPECT_NEAR(number(t, 1, "R_p"), 2.0e7, 1e-6);
+  EXPECT_NEAR(number(t, 1, "R_t_ratio"), 21.5 / 28.0, 1e-12);
+
+  // New rows: the next id follows the deleted run 9, a later stage is taken, foreign keys hold again.
+  EXPECT_EQ(ix.begin_run(run_of(Stage::fit, std::nullopt)), 10);
+  RunRecord later = run_of(Stage::load, 8, case_of("three_open"));
+  later.stage = "extract";
+  EXPECT_EQ(ix.begin_run(later), 11);
+  expect_input_error_naming(old, [&] { ix.add_capacities(99, {Capacity{}}); });
+  Index again(old);  // opening it again migrates nothing
+  EXPECT_EQ(count(again, "SELECT count(*) FROM schema_version"), 2);
+}
+
+// A version 1 file whose rows break a foreign key (written with the keys off) cannot be migrated: the
+// check before the commit refuses it, naming the file, and leaves it at version 1 as it was.
+TEST_F(IndexTest, AMigrationThatFailsLeavesTheFileAtItsVersion) {
+  const std::string old = file("v1.sqlite");
+  write_version1_index(old);
+  sqlite_script(old, "INSERT INTO metrics (run_id, name, value, unit) VALUES (42, 'orphan', 1, '-')");
+  expect_input_error_naming(old, [&] { Index ix(old); }, "foreign_key_check");
+  EXPECT_EQ(sqlite_value(old, "SELECT MAX(version) FROM schema_version"), "1");
+  EXPECT_NE(sqlite_value(old, "SELECT sql FROM sqlite_master WHERE name = 'runs'").find("stage IN ('fit'"),
+            std::string::npos);
+  EXPECT_EQ(sqlite_value(old, "SELECT count(*) FROM sqlite_master WHERE name LIKE '%_v1'"), "0");
+  EXPECT_EQ(sqlite_value(old, "SELECT count(*) FROM runs"), "8");
 }
 
 TEST_F(IndexTest, CreatesAVersionedWalIndexOnce) {
@@ -180,6 +329,7 @@ TEST_F(IndexTest, InsertAndReadBack) {
   ix.add_metrics(id, {{"porosity", 0.21, "-"}, {"energy_err_rel", 1e-4, "-"}});
   Capacity c;
   c.role = PileRole::single;
+  c.reported = true;
   c.kind = CapacityKind::max;
   c.settlement_m = 0.08;
   c.r_p = 2.5e7, c.r_fi = 2.0e6, c.w = 0.5e6, c.r_s_direct = 2.4e6, c.r_fe = 1.0e5;
@@ -194,7 +344,7 @@ TEST_F(IndexTest, InsertAndReadBack) {
   ASSERT_TRUE(got.case_record);
   EXPECT_EQ(got.case_record->name, "single_open");
   EXPECT_EQ(got.case_record->description, "open single pile");
-  EXPECT_EQ(got.stage, Stage::load);
+  EXPECT_EQ(got.stage, "load");
   EXPECT_EQ(got.status, RunStatus::ok);
   EXPECT_EQ(got.input_digest, "sha256:in");
   EXPECT_EQ(got.output_digest, "sha256:out");
@@ -208,11 +358,12 @@ TEST_F(IndexTest, InsertAndReadBack) {
   EXPECT_EQ(got.started_at.back(), 'Z');
   EXPECT_FALSE(got.ended_at.empty());
 
-  const Table cap = ix.query("SELECT kind, role, R_s, R_t, R_p_plus_R_s FROM capacities WHERE run_id = ?1",
+  const Table cap = ix.query("SELECT kind, role, reported, R_s, R_t, R_p_plus_R_s FROM capacities WHERE run_id = ?1",
                              {std::to_string(id)});
   ASSERT_EQ(cap.rows.size(), 1u);
   EXPECT_EQ(cell(cap, 0, "kind"), "max");
   EXPECT_EQ(cell(cap, 0, "role"), "single");
+  EXPECT_EQ(cell(cap, 0, "reported"), "1");
   EXPECT_EQ(number(cap, 0, "R_s"), c.r_fi + c.w);
   EXPECT_EQ(number(cap, 0, "R_t"), (c.r_p + (c.r_fi + c.w)) + c.r_fe);  // the documented order, to the bit
   EXPECT_EQ(number(cap, 0, "R_p_plus_R_s"), c.r_p + (c.r_fi + c.w));
@@ -237,6 +388,70 @@ TEST_F(IndexTest, RefusesWhatTheSchemaForbids) {
   expect_input_error_naming(file(), [&] { ix.lineage(id + 99); });
   EXPECT_THROW(ix.finish_run(id, RunStatus::running), Error);
   EXPECT_EQ(ix.lineage(id)[0].message, "NaN at step 7");
+}
+
+// Stages are an open list: a later stage records its runs with no schema change; a name that is not a
+// stage name is refused before anything is written.
+TEST_F(IndexTest, ARunOfANewStageIsRecorded) {
+  Index ix(file());
+  const auto load = ix.begin_run(run_of(Stage::load, std::nullopt, case_of("three_open")));
+  ix.finish_run(load, RunStatus::ok);
+  RunRecord r = run_of(Stage::load, load, case_of("three_open"));
+  r.stage = "extract_2d";
+  const auto id = ix.begin_run(r);
+  ix.add_ledger(id, {{0, 0.0, 1, 0, 0, 0, 0, 0, 0, 0}});
+  ix.finish_run(id, RunStatus::ok, {"sha256:extract", "", 0.5, 10, ""});
+  const auto chain = ix.lineage(id);
+  ASSERT_EQ(chain.size(), 2u);
+  EXPECT_EQ(chain[0].stage, "extract_2d");
+  EXPECT_EQ(chain[1].stage, "load");
+  EXPECT_EQ(cell(ix.query("SELECT stage FROM ledger WHERE run_id = ?1", {std::to_string(id)}), 0, "stage"), "extract_2d");
+  EXPECT_EQ(ix.find_run_by_output("sha256:extract").value_or(-1), id);
+
+  for (const char* bad : {"", "Load", "load stage", "1fit", "fit;", "x23456789012345678901234567890123"}) {
+    r.stage = bad;
+    try {
+      ix.begin_run(r);
+      ADD_FAILURE() << "stage \"" << bad << "\" was accepted";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.file(), file());
+      EXPECT_EQ(e.field(), "runs.stage");
+    }
+  }
+  r.stage = "x2345678901234567890123456789012";  // 32 characters: the longest name taken
+  EXPECT_NO_THROW(ix.begin_run(r));
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM runs"), 3);
+}
+
+// The views take the pile a load run flags as reported, whatever its role; two flagged piles of one run
+// and kind are refused.
+TEST_F(IndexTest, TheViewsReadTheReportedFlagNotTheRole) {
+  Index ix(file());
+  const auto bed = ix.begin_run(run_of(Stage::deposit, std::nullopt));
+  const auto cure = ix.begin_run(run_of(Stage::cure, bed, case_of("row5_open")));
+  const auto load = ix.begin_run(run_of(Stage::load, cure, case_of("row5_open")));
+  std::vector<Capacity> caps;
+  const PileRole roles[] = {PileRole::left, PileRole::other, PileRole::centre, PileRole::other, PileRole::right};
+  for (int i = 0; i < 5; ++i) {
+    Capacity c;
+    c.pile_index = i;
+    c.role = roles[i];
+    c.reported = i == 3;  // not the centre: the flag decides
+    c.r_p = 1e6 * (i + 1);
+    caps.push_back(c);
+  }
+  ix.add_capacities(load, caps);
+  ix.finish_run(load, RunStatus::ok);
+  const Table t = ix.query("SELECT pile_index, role, R_p FROM case_capacities");
+  ASSERT_EQ(t.rows.size(), 1u);
+  EXPECT_EQ(cell(t, 0, "pile_index"), "3");
+  EXPECT_EQ(cell(t, 0, "role"), "other");
+  EXPECT_EQ(number(t, 0, "R_p"), 4e6);
+
+  const auto again = ix.begin_run(run_of(Stage::load, cure, case_of("row5_open")));
+  caps[2].reported = true;
+  expect_input_error_naming(file(), [&] { ix.add_capacities(again, caps); });
+  EXPECT_EQ(count(ix, "SELECT count(*) FROM capacities WHERE run_id = " + std::to_string(again)), 0);
 }
 
 TEST_F(IndexTest, TransactionsRollBackUnlessCommitted) {
@@ -276,7 +491,7 @@ TEST_F(IndexTest, LineageWalksParentsToTheRoot) {
   const Stage stages[] = {Stage::load, Stage::cure, Stage::install, Stage::deposit, Stage::fit};
   for (std::size_t i = 0; i < 5; ++i) {
     EXPECT_EQ(chain[i].run_id, ids[i]);
-    EXPECT_EQ(chain[i].stage, stages[i]);
+    EXPECT_EQ(chain[i].stage, to_string(stages[i]));
   }
   EXPECT_FALSE(chain[4].parent_run_id);
   EXPECT_FALSE(chain[3].case_record);
@@ -410,6 +625,7 @@ TEST_F(IndexTest, EnsembleViewsPoolBedsOfOneScale) {
     const auto lid = ix.begin_run(load);
     Capacity c;
     c.role = PileRole::single;
+    c.reported = true;
     c.kind = CapacityKind::at_0_1D;
     c.settlement_m = 0.1;
     c.r_p = 1e9;

@@ -60,7 +60,7 @@ struct Spec {
 // ledger, metrics, capacities and the finish in one transaction.
 void write_run(Index& ix, const Spec& s) {
   RunRecord r;
-  r.stage = s.stage;
+  r.stage = to_string(s.stage);
   if (!s.case_name.empty()) r.case_record = CaseRecord{s.case_name, "tiny", ""};
   if (!s.input_digest.empty()) r.parent_run_id = ix.find_run_by_output(s.input_digest);
   r.input_digest = s.input_digest;
@@ -85,7 +85,7 @@ void write_run(Index& ix, const Spec& s) {
 // A begin_run that never finishes: a stage SIGKILLed mid-run (its destructor does not run).
 void write_killed_attempt(Index& ix, const Spec& s) {
   RunRecord r;
-  r.stage = s.stage;
+  r.stage = to_string(s.stage);
   if (!s.case_name.empty()) r.case_record = CaseRecord{s.case_name, "tiny", ""};
   r.input_digest = s.input_digest;
   r.seed = s.seed;
@@ -118,6 +118,7 @@ std::vector<Spec> study_runs() {
           Capacity k;
           k.pile_index = pile;
           k.role = !row ? PileRole::single : pile == 1 ? PileRole::centre : pile == 0 ? PileRole::left : PileRole::right;
+          k.reported = !row || pile == 1;
           k.kind = kind;
           k.settlement_m = 0.075 * u(rng);
           k.r_p = force();
@@ -208,7 +209,7 @@ std::vector<std::string> snapshot(const std::string& path) {
 std::string lineage_text(const Index& ix, std::int64_t run_id) {
   std::string s;
   for (const RunRecord& r : ix.lineage(run_id))
-    s += std::string(to_string(r.stage)) + ":" + (r.case_record ? r.case_record->name : "-") + ":" + r.output_digest + " ";
+    s += r.stage + ":" + (r.case_record ? r.case_record->name : "-") + ":" + r.output_digest + " ";
   return s;
 }
 

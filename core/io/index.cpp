@@ -29,8 +29,12 @@ constexpr std::string_view kSchemaSql =
 
 // kMigrations[v - 1] upgrades an index from version v to v + 1, inside the transaction that also records
 // the new version; each is a copy of results_schema/migrations/<v>_to_<v+1>.sql, embedded the way the
-// schema is. None yet: version 1 is the first.
-constexpr std::array<std::string_view, 0> kMigrations{};
+// schema is.
+constexpr std::array<std::string_view, 1> kMigrations{
+    std::string_view{
+#include "index_migration_1_to_2.inc"
+    },
+};
 static_assert(kMigrations.size() == kIndexSchemaVersion - 1,
               "every schema version above 1 needs the migration that reaches it");
 
@@ -85,10 +89,14 @@ std::string_view to_string(PileRole r) {
 
 std::string_view to_string(CapacityKind k) { return k == CapacityKind::max ? "max" : "at_0.1D"; }
 
-Stage stage_from_string(std::string_view name, const std::string& source) {
-  for (Stage s : {Stage::fit, Stage::deposit, Stage::install, Stage::cure, Stage::load})
-    if (to_string(s) == name) return s;
-  throw InputError(source, "stage", "one of fit, deposit, install, cure, load", std::string(name));
+void check_stage_name(std::string_view name, const std::string& source, const std::string& field) {
+  bool ok = !name.empty() && name.size() <= kMaxStageName && name[0] >= 'a' && name[0] <= 'z';
+  for (char c : name) ok = ok && ((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_');
+  if (!ok)
+    throw InputError(source, field,
+                     "a stage name: a lowercase letter, then lowercase letters, digits or '_', at most " +
+                         std::to_string(kMaxStageName) + " characters",
+                     "\"" + std::string(name) + "\"");
 }
 
 // ---------------------------------------------------------------------------------------------------
@@ -216,6 +224,8 @@ struct Connection {
   // -1: an SQLite file with tables but no schema_version (not ours); 0: empty; else the version.
   int read_version() const;
   void open();
+  void create_or_migrate();
+  void check_foreign_keys(int from_version) const;
   void check_version(int version) const;
 };
 
@@ -368,25 +378,55 @@ void Connection::open() {
   // Creation and migration race between parallel stages on a new file: the version is read again
   // under the write lock, so exactly one of them does the work.
   if (read_version() == kIndexSchemaVersion) return;
-  const int depth = begin();
+  create_or_migrate();
+}
+
+// A new file gets the schema; an older one every migration up to this version, with the version rows, in
+// one transaction (a failure leaves the file as it was). A migration may remake a table that others refer
+// to, the way SQLite prescribes (lang_altertable.html, "Making Other Kinds Of Table Schema Changes"):
+// foreign keys off, set outside the transaction (inside one the pragma does nothing), so that dropping the
+// old table deletes nothing; legacy_alter_table on, so that renaming it leaves the other tables' references
+// to its name as they are (results_schema/migrations/); PRAGMA foreign_key_check before the commit. Both
+// settings go back to what open() set, whatever happens.
+void Connection::create_or_migrate() {
+  exec("PRAGMA foreign_keys = OFF", "PRAGMA foreign_keys");
+  exec("PRAGMA legacy_alter_table = ON", "PRAGMA legacy_alter_table");
   try {
-    const int version = read_version();
-    check_version(version);
-    if (version == 0) {
-      exec_script(kSchemaSql, "creating the schema");
-    } else {
-      for (int v = version; v < kIndexSchemaVersion; ++v) {
-        exec_script(kMigrations[static_cast<std::size_t>(v - 1)], "migrating from version " + std::to_string(v));
-        Stmt(*this, "INSERT INTO schema_version (version) VALUES (?1)", "schema_version")
-            .bind(1, std::int64_t{v + 1})
-            .run();
+    const int depth = begin();
+    try {
+      const int version = read_version();
+      check_version(version);
+      if (version == 0) {
+        exec_script(kSchemaSql, "creating the schema");
+      } else {
+        for (int v = version; v < kIndexSchemaVersion; ++v) {
+          exec_script(kMigrations[static_cast<std::size_t>(v - 1)], "migrating from version " + std::to_string(v));
+          Stmt(*this, "INSERT INTO schema_version (version) VALUES (?1)", "schema_version")
+              .bind(1, std::int64_t{v + 1})
+              .run();
+        }
+        check_foreign_keys(version);
       }
+      commit(depth);
+    } catch (...) {
+      rollback(depth);
+      throw;
     }
-    commit(depth);
   } catch (...) {
-    rollback(depth);
+    sqlite3_exec(db, "PRAGMA legacy_alter_table = OFF; PRAGMA foreign_keys = ON", nullptr, nullptr, nullptr);
     throw;
   }
+  exec("PRAGMA legacy_alter_table = OFF", "PRAGMA legacy_alter_table");
+  exec("PRAGMA foreign_keys = ON", "PRAGMA foreign_keys");
+}
+
+// After a migration, with the keys off while it ran: every row must still refer to rows the index holds.
+void Connection::check_foreign_keys(int from_version) const {
+  Stmt fk(*this, "PRAGMA foreign_key_check", "foreign_key_check");
+  if (fk.step())
+    throw InputError(path, "foreign_key_check", "rows that refer to rows the index holds",
+                     "row " + fk.text(1) + " of " + fk.text(0) + " refers to a missing row of " + fk.text(2) +
+                         " (migrating from version " + std::to_string(from_version) + "; the file is left as it was)");
 }
 
 }  // namespace
@@ -437,6 +477,7 @@ void Index::Transaction::commit() {
 }
 
 std::int64_t Index::begin_run(const RunRecord& run) {
+  check_stage_name(run.stage, impl_->path, "runs.stage");
   Transaction tx(*this);
   std::optional<std::int64_t> case_id;
   if (run.case_record) case_id = impl_->case_id_of(*run.case_record);
@@ -446,7 +487,7 @@ std::int64_t Index::begin_run(const RunRecord& run) {
          " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
          "runs");
   s.bind(1, case_id)
-      .bind(2, to_string(run.stage))
+      .bind(2, run.stage)
       .bind(3, run.parent_run_id)
       .bind(4, run.input_digest)
       .bind(5, run.output_digest)
@@ -504,20 +545,21 @@ void Index::add_parameters(std::int64_t run_id, const std::vector<Parameter>& pa
 void Index::add_capacities(std::int64_t run_id, const std::vector<Capacity>& capacities) {
   Transaction tx(*this);
   Stmt s(*impl_,
-         "INSERT INTO capacities (run_id, pile_index, role, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe)"
-         " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+         "INSERT INTO capacities (run_id, pile_index, role, reported, kind, settlement_m, R_p, R_fi, W, R_s_direct,"
+         " R_fe) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
          "capacities");
   for (const auto& c : capacities) {
     s.bind(1, run_id)
         .bind(2, std::int64_t{c.pile_index})
         .bind(3, to_string(c.role))
-        .bind(4, to_string(c.kind))
-        .bind(5, c.settlement_m)
-        .bind(6, c.r_p)
-        .bind(7, c.r_fi)
-        .bind(8, c.w)
-        .bind(9, c.r_s_direct)
-        .bind(10, c.r_fe);
+        .bind(4, std::int64_t{c.reported ? 1 : 0})
+        .bind(5, to_string(c.kind))
+        .bind(6, c.settlement_m)
+        .bind(7, c.r_p)
+        .bind(8, c.r_fi)
+        .bind(9, c.w)
+        .bind(10, c.r_s_direct)
+        .bind(11, c.r_fe);
     s.run();
   }
   tx.commit();
@@ -584,7 +626,7 @@ std::vector<RunRecord> Index::lineage(std::int64_t run_id) const {
     RunRecord r;
     r.run_id = s.integer(0);
     if (!s.null(1)) r.case_record = CaseRecord{s.text(1), s.text(2), s.text(3)};
-    r.stage = stage_from_string(s.text(4), impl_->path);
+    r.stage = s.text(4);
     r.parent_run_id = s.opt<std::int64_t>(5);
     r.input_digest = s.text(6);
     r.output_digest = s.text(7);
@@ -732,6 +774,7 @@ Index::MergeSummary Index::merge_records(const std::vector<std::string>& records
         continue;
       }
       const std::string field = "runs[run_id " + std::to_string(r.run_id) + "].";
+      check_stage_name(r.stage, path, field + "stage");
       if (r.status == "ok" && r.output_digest.empty())
         throw InputError(path, field + "output_digest", "the digest of the file an ok run wrote", "none");
       if (r.status == "ok" && r.stage == "load" && s.integer(9) == 0)
@@ -795,11 +838,11 @@ Index::MergeSummary Index::merge_records(const std::vector<std::string>& records
     copy_rows(from, r.run_id, "SELECT name, value, unit FROM metrics WHERE run_id = ?1 ORDER BY rowid", *impl_, id,
               "INSERT INTO metrics (run_id, name, value, unit) VALUES (?1, ?2, ?3, ?4)", "metrics");
     copy_rows(from, r.run_id,
-              "SELECT pile_index, role, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe FROM capacities"
+              "SELECT pile_index, role, reported, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe FROM capacities"
               " WHERE run_id = ?1 ORDER BY rowid",
               *impl_, id,
-              "INSERT INTO capacities (run_id, pile_index, role, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe)"
-              " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+              "INSERT INTO capacities (run_id, pile_index, role, reported, kind, settlement_m, R_p, R_fi, W, R_s_direct,"
+              " R_fe) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
               "capacities");
     copy_rows(from, r.run_id,
               "SELECT stage, step, time_s, E_pot, E_kin, E_strain, D_visc, D_fric, W_boundary, err_abs, err_rel"

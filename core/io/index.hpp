@@ -13,6 +13,7 @@
 // process on one host, and its locks are unreliable over a network file system. Each job writes its runs
 // into a record of its own instead (Mode::record: an index file only that job opens), and one process
 // folds the records into the index afterwards (merge_records). results_schema/index.md, "Records".
+#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -23,11 +24,14 @@
 namespace pilebed {
 
 // The schema version this build writes (results_schema/index.md, "Changing the schema").
-inline constexpr int kIndexSchemaVersion = 1;
+inline constexpr int kIndexSchemaVersion = 2;
 
+// The stages of this build's pipeline. The index takes any stage name (check_stage_name): a new stage
+// needs no schema change, and these are only the names the stage executables record.
 enum class Stage { fit, deposit, install, cure, load };
 enum class RunStatus { running, ok, failed };
-// The reported pile of a run is `single` (the only pile of a single-pile scene) or `centre`.
+// A pile's place in its row (PipeRole, core/model/pile_layout.hpp); which pile is reported is
+// Capacity::reported, not a role.
 enum class PileRole { single, left, centre, right, other };
 // at_0_1D: at settlement 0.1 D (the design criterion); max: where R_t is largest over the loading.
 enum class CapacityKind { at_0_1D, max };
@@ -37,8 +41,11 @@ std::string_view to_string(Stage stage);
 std::string_view to_string(RunStatus status);
 std::string_view to_string(PileRole role);
 std::string_view to_string(CapacityKind kind);
-// Throws InputError(source, "stage", ...) for a name that is not a stage.
-Stage stage_from_string(std::string_view name, const std::string& source = "stage");
+// A stage name the index takes: a lowercase letter, then lowercase letters, digits or '_', at most
+// kMaxStageName characters ("fit", "load", a later "extract"). Throws InputError(source, field, ...) for
+// any other.
+inline constexpr std::size_t kMaxStageName = 32;
+void check_stage_name(std::string_view name, const std::string& source, const std::string& field = "stage");
 
 struct CaseRecord {
   std::string name;         // single_open | three_open | three_closed | ...
@@ -50,7 +57,7 @@ struct CaseRecord {
 struct RunRecord {
   std::int64_t run_id = 0;                 // given by the index; ignored by begin_run
   std::optional<CaseRecord> case_record;   // none for runs every case shares (fit, deposit)
-  Stage stage = Stage::fit;
+  std::string stage;                       // to_string(Stage::...) or a later stage's name (check_stage_name)
   std::optional<std::int64_t> parent_run_id;  // the run whose output this one read
   std::string input_digest;
   std::string output_digest;
@@ -94,6 +101,7 @@ struct Metric {
 struct Capacity {
   int pile_index = 0;
   PileRole role = PileRole::single;
+  bool reported = false;  // the pile the run reports (PileLayout::reported): one per run and kind at most
   CapacityKind kind = CapacityKind::at_0_1D;
   double settlement_m = 0;
   double r_p = 0;         // on the tip segments
@@ -175,7 +183,8 @@ class Index {
     bool open_ = true;
   };
 
-  // Records a new run, status running; creates its case if new. Returns the run id.
+  // Records a new run, status running; creates its case if new. Returns the run id. InputError naming the
+  // index and "runs.stage" for a stage name check_stage_name refuses.
   std::int64_t begin_run(const RunRecord& run);
   // status must be ok or failed; the run must be running.
   void finish_run(std::int64_t run_id, RunStatus status, const RunFinish& result = {});
@@ -212,7 +221,8 @@ class Index {
   // parents first. Every record is checked before anything is written, and an InputError names the first
   // one refused, its field and what was expected: not an index, damaged (SQLite's quick_check), an
   // unfinished transaction in a journal beside it, no finished run, an ok run without its output digest,
-  // a load run without capacities. Then the index is left as it was.
+  // a load run without capacities, a stage name check_stage_name does not take. Then the index is left as
+  // it was.
   MergeSummary merge_records(const std::vector<std::string>& records);
 
   // The schema and migrations compiled into this build (for the tests that hold them to the files in

@@ -1,17 +1,17 @@
 // Generated from results_schema/index.sql, which is the source; do not edit here. After changing the .sql,
 // from the repository root:
-//   (head -n 6 core/index_schema.inc; printf 'R"pilebed_sql('; cat results_schema/index.sql; echo ')pilebed_sql"') > core/index_schema.inc.new && mv core/index_schema.inc.new core/index_schema.inc
+//   (head -n 6 core/io/index_schema.inc; printf 'R"pilebed_sql('; cat results_schema/index.sql; echo ')pilebed_sql"') > core/io/index_schema.inc.new && mv core/io/index_schema.inc.new core/io/index_schema.inc
 // tests/test_index.cpp (IndexSchema.EmbeddedEqualsFile) fails while the two differ.
-// A raw string literal that core/index.cpp includes: no build step, hence no CMake change.
+// A raw string literal that core/io/index.cpp includes: no build step, hence no CMake change.
 //
-R"pilebed_sql(-- pilebed results index, schema version 1. Documented in results_schema/index.md.
+R"pilebed_sql(-- pilebed results index, schema version 2. Documented in results_schema/index.md.
 --
 -- This file is the whole current schema: a fresh index is made by running it once, inside one
--- transaction, by core/index.cpp (which embeds a copy: core/index_schema.inc, checked against this file
--- by tests/test_index.cpp). Connection settings (WAL, busy timeout, foreign keys) live in the code, not
--- here, because they are not stored in the file or cannot change inside a transaction.
+-- transaction, by core/io/index.cpp (which embeds a copy: core/io/index_schema.inc, checked against this
+-- file by tests/test_index.cpp). Connection settings (WAL, busy timeout, foreign keys) live in the code,
+-- not here, because they are not stored in the file or cannot change inside a transaction.
 -- Any change a reader or writer could notice is a new schema version: see "Changing the schema" in
--- index.md. Any change at all needs core/index_schema.inc regenerated (the command is at its top).
+-- index.md. Any change at all needs core/io/index_schema.inc regenerated (the command is at its top).
 --
 -- Units: SI; forces and resistances are per metre of out-of-plane thickness (N/m), energies J/m.
 -- Times are ISO-8601 UTC text, e.g. 2024-05-01T12:00:00.000Z.
@@ -20,7 +20,7 @@ CREATE TABLE schema_version (
   version    INTEGER PRIMARY KEY,             -- one row per version applied; the index is at MAX(version)
   applied_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
 );
-INSERT INTO schema_version (version) VALUES (1);
+INSERT INTO schema_version (version) VALUES (2);
 
 -- A case is one branch of the study at one scale; its runs share the case's meaning, not a bed.
 CREATE TABLE cases (
@@ -38,7 +38,7 @@ CREATE TABLE cases (
 CREATE TABLE runs (
   run_id          INTEGER PRIMARY KEY AUTOINCREMENT,
   case_id         INTEGER REFERENCES cases (case_id),   -- NULL for runs every case shares (fit, deposit)
-  stage           TEXT NOT NULL CHECK (stage IN ('fit', 'deposit', 'install', 'cure', 'load')),
+  stage           TEXT NOT NULL,                         -- fit | deposit | ... : any name the writer accepts
   parent_run_id   INTEGER REFERENCES runs (run_id),
   input_digest    TEXT,
   output_digest   TEXT,
@@ -76,6 +76,7 @@ CREATE TABLE capacities (
   run_id       INTEGER NOT NULL REFERENCES runs (run_id),
   pile_index   INTEGER NOT NULL CHECK (pile_index >= 0),
   role         TEXT NOT NULL CHECK (role IN ('single', 'left', 'centre', 'right', 'other')),
+  reported     INTEGER NOT NULL CHECK (reported IN (0, 1)),  -- 1: the pile the run reports (its layout says which)
   kind         TEXT NOT NULL CHECK (kind IN ('at_0.1D', 'max')),
   settlement_m REAL NOT NULL,
   R_p          REAL NOT NULL,
@@ -90,7 +91,7 @@ CREATE TABLE capacities (
 );
 -- Table 2 reads "the" reported pile of a run; two would make it ambiguous.
 CREATE UNIQUE INDEX capacities_one_reported_pile ON capacities (run_id, kind)
-  WHERE role IN ('single', 'centre');
+  WHERE reported = 1;
 
 CREATE TABLE metrics (
   run_id INTEGER NOT NULL REFERENCES runs (run_id),
@@ -104,7 +105,7 @@ CREATE TABLE metrics (
 -- be filtered without a join; the writer copies it from the run, never from its caller.
 CREATE TABLE ledger (
   run_id     INTEGER NOT NULL REFERENCES runs (run_id),
-  stage      TEXT NOT NULL CHECK (stage IN ('fit', 'deposit', 'install', 'cure', 'load')),
+  stage      TEXT NOT NULL,
   step       INTEGER NOT NULL,
   time_s     REAL NOT NULL,
   E_pot      REAL NOT NULL,
@@ -133,14 +134,14 @@ WITH RECURSIVE up (run_id, ancestor_id, ancestor_stage) AS (
 SELECT run_id, ancestor_id AS bed_run_id FROM up WHERE ancestor_stage = 'deposit';
 
 -- For every (bed, case): the newest successful load run and the 0.1D capacity of its reported pile
--- (the centre pile of a row, the only pile of a single-pile scene). Reruns of a case on one bed thus
--- replace, not add to, what table2 and group_ratios show.
+-- (capacities.reported: the middle pile of a row, the only pile of a single-pile scene). Reruns of a
+-- case on one bed thus replace, not add to, what table2 and group_ratios show.
 CREATE VIEW case_capacities AS
 WITH newest AS (
   SELECT b.bed_run_id, r.case_id, MAX(r.run_id) AS load_run_id
   FROM runs r
   JOIN run_beds b ON b.run_id = r.run_id
-  JOIN capacities k ON k.run_id = r.run_id AND k.kind = 'at_0.1D' AND k.role IN ('single', 'centre')
+  JOIN capacities k ON k.run_id = r.run_id AND k.kind = 'at_0.1D' AND k.reported = 1
   WHERE r.stage = 'load' AND r.status = 'ok' AND r.case_id IS NOT NULL
   GROUP BY b.bed_run_id, r.case_id
 )
@@ -148,7 +149,7 @@ SELECT n.bed_run_id, c.name AS case_name, c.scale, n.load_run_id, k.pile_index, 
        k.settlement_m, k.R_p, k.R_fi, k.W, k.R_s, k.R_s_direct, k.R_fe, k.R_t, k.R_p_plus_R_s
 FROM newest n
 JOIN cases c ON c.case_id = n.case_id
-JOIN capacities k ON k.run_id = n.load_run_id AND k.kind = 'at_0.1D' AND k.role IN ('single', 'centre');
+JOIN capacities k ON k.run_id = n.load_run_id AND k.kind = 'at_0.1D' AND k.reported = 1;
 
 -- The study's Table 2, one row per case: R_t is R_p + R_s as the study's table sums it (no R_fe), and
 -- every ratio is to the single open pile on the same bed (NULL where that bed has none).

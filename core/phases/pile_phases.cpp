@@ -441,6 +441,7 @@ std::vector<Capacity> capacities(const LoadSummary& s, const PileLayout& L) {
       Capacity c;
       c.pile_index = p.pile;
       c.role = role;
+      c.reported = i == L.reported;
       c.kind = kind;
       c.settlement_m = pt->settlement;
       c.r_p = pt->f.r_p;

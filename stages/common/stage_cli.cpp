@@ -22,8 +22,6 @@ double now_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-Stage stage_enum(const std::string& s) { return stage_from_string(s, "stage"); }
-
 // "<dir>/.<name>.finishing/": where finish() prepares the output before it appears under its name.
 std::filesystem::path finishing_dir_for(const std::string& out) {
   const std::filesystem::path p(out);
@@ -134,7 +132,7 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
     RunRecord r;
     if (!opt_.case_name.empty())
       r.case_record = CaseRecord{opt_.case_name, opt_.scale.empty() ? scene_.name : opt_.scale, ""};
-    r.stage = stage_enum(stage_);
+    r.stage = stage_;
     if (!input_digest_.empty()) r.parent_run_id = index_->find_run_by_output(input_digest_);
     r.input_digest = input_digest_;
     r.output_path = opt_.out;
