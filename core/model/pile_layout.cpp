@@ -46,8 +46,6 @@ int lookup(const std::vector<int>& m, int pile) {
 
 // ---- layout -------------------------------------------------------------------------------------
 
-bool is_wall_model(const std::string& s) { return s == "capsule" || s == "elements" || s == "capsule_tip"; }
-
 const char* to_string(PipeRole r) {
   switch (r) {
     case PipeRole::Single: return "single";

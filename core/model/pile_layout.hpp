@@ -189,10 +189,6 @@ inline bool inside_pipe(const PipeGeo& g, double x, double y, double ymax) {
   return x > g.xl && x < g.xr && y > g.tip && y <= ymax;
 }
 
-// The values pile.wall_model takes, and whether `s` is one of them.
-bool is_wall_model(const std::string& s);
-inline constexpr const char* kWallModels = "\"capsule\", \"elements\" or \"capsule_tip\"";
-
 // The pipe (position in layout.pipes) whose body has stable id `id`, -1 for none: a pile layout has
 // a handful of pipes, so a scan.
 inline int pipe_of_body(const PileLayout& L, int id) {

@@ -221,8 +221,7 @@ void check_ranges(const std::string& file, const Scene& s) {
     throw InputError(file, "numerics.max_overlap_ratio", "a number in (0, 2] (an overlap of the smaller radius)",
                      std::to_string(s.numerics.max_overlap_ratio));
   if (!(s.pile.gap >= 0)) throw InputError(file, "pile.gap", "a number >= 0");
-  if (s.pile.wall_model != "capsule" && s.pile.wall_model != "elements" && s.pile.wall_model != "capsule_tip")
-    throw InputError(file, "pile.wall_model", "\"capsule\", \"elements\" or \"capsule_tip\"", s.pile.wall_model);
+  if (!is_wall_model(s.pile.wall_model)) throw InputError(file, "pile.wall_model", kWallModels, s.pile.wall_model);
   positive(file, "pile.element_radius", s.pile.element_radius);
   positive(file, "pile.joint_element_radius", s.pile.joint_element_radius);
   positive(file, "pile.ring_window", s.pile.ring_window);
@@ -289,6 +288,8 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
   }
   return scene_from_json(j, path, overrides);
 }
+
+bool is_wall_model(const std::string& s) { return s == "capsule" || s == "elements" || s == "capsule_tip"; }
 
 void apply_numerics(SimParams& p, const NumericsSpec& n) {
   p.max_overlap_ratio = n.max_overlap_ratio;

@@ -114,6 +114,11 @@ struct Scene {
   std::string source;        // file it came from ("" for defaults)
 };
 
+// The values pile.wall_model takes (one list for the scene reader and the layouts read back), and
+// whether `s` is one of them.
+bool is_wall_model(const std::string& s);
+inline constexpr const char* kWallModels = "\"capsule\", \"elements\" or \"capsule_tip\"";
+
 // The scene's numerical limits into the world's parameters (every stage, before it steps).
 void apply_numerics(SimParams& p, const NumericsSpec& n);
 
