@@ -6,6 +6,7 @@
 #   make test-sanitize  the test suite built with AddressSanitizer and UndefinedBehaviorSanitizer
 #   make bench  speed against the LAMMPS baseline on the shared bench bed
 #   make ensemble  N beds (N=5) of one scale (SCALE=demo), the three cases on each, mean and 95% CI
+#   make studies   speed against accuracy for every knob (STUDY_SCALE=demo; tiny in a few minutes)
 
 SHELL      := /bin/bash
 BUILD      ?= build
@@ -21,7 +22,7 @@ DEB_PACKAGES := build-essential cmake git pkg-config \
   r-cran-shapes python3-rdata \
   snakemake slurmctld slurmd slurm-client munge
 
-.PHONY: all deps build test test-kill test-cluster test-sanitize bench run paper ensemble clean
+.PHONY: all deps build test test-kill test-cluster test-sanitize bench run paper ensemble studies clean
 all: build
 
 deps:
@@ -111,6 +112,21 @@ ensemble: build
 	if [ -n "$$failed" ]; then \
 	  echo "ensemble: a stage of the beds of seed(s)$$failed stopped (see their logs under $(ENSEMBLE_DIR)/); the report counts the others" >&2; \
 	  exit 3; fi
+
+# Speed against accuracy (workflows/studies.py): every knob's variants on one bed of STUDY_SCALE, each
+# branched from the deepest checkpoint it shares with the base case, tagged in runs/<scale>/index.sqlite
+# (`pilebed-query --index … studies`), then the report runs/<scale>/studies/studies.md with one table and
+# one figure per knob and the recommended settings. STUDIES= picks some (default: all); STUDY_CASES= adds
+# the row's cases (default: the single open pile); STUDY_RUNS= the runs folder. One stage at a time on
+# STUDY_THREADS threads (1: the wall times compare with pilebed-bench's one-core figures).
+STUDY_SCALE   ?= demo
+STUDY_RUNS    ?= runs
+STUDY_THREADS ?= 1
+STUDIES       ?=
+STUDY_CASES   ?= single_open
+studies: build
+	OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/studies.py --scale $(STUDY_SCALE) --build $(BUILD) \
+	  --runs $(STUDY_RUNS) --threads $(STUDY_THREADS) --cases $(STUDY_CASES) $(if $(STUDIES),--studies $(STUDIES))
 
 clean:
 	rm -rf $(BUILD) $(SAN_BUILD)

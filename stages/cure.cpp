@@ -36,7 +36,7 @@ int main(int argc, char** argv) {
     StageRun run("cure", opt);
     const Scene& sc = run.scene();
 
-    apply_numerics(w.params, sc.numerics);
+    apply_numerics(w.params, sc);
     const Phase ph = begin_cure(w, L, st, sc.cure);
     const int frozen = st.meta["plug"]["total"].get<int>();
     run.log("plug: " + sc.cure.plug + (frozen ? ", " + std::to_string(frozen) + " particles frozen into the pipes" : "") +

@@ -108,7 +108,7 @@ int main(int argc, char** argv) {
       run.log(std::string("pipe ") + std::to_string(p.pile) + " (" + to_string(p.role) + "): axis x = " +
               fmt("%.4g", p.x) + " m, D " + fmt("%.4g", p.diameter) + " m, t " + fmt("%.4g", p.thickness) + " m, L " +
               fmt("%.4g", p.length) + " m");
-    apply_numerics(w.params, sc.numerics);
+    apply_numerics(w.params, sc);
     const Phase ph = begin_install(w, L, st, sc.pile, surface, sc.source);
     run.log("driving " + std::to_string(ph.steps) + " steps at " + fmt("%.6g", st.meta["install"]["speed"].get<double>()) +
             " m/s from tip " + fmt("%.4g", st.meta["install"]["tip_y_start"].get<double>()) + " m to " +

@@ -41,7 +41,7 @@ int main(int argc, char** argv) {
     StageRun run("load", opt);
     const Scene& sc = run.scene();
 
-    apply_numerics(w.params, sc.numerics);
+    apply_numerics(w.params, sc);
     const Phase ph = begin_load(w, L, st, sc.load);
     run.log("loading " + std::to_string(ph.steps) + " steps at " + fmt("%.6g", st.meta["load"]["rate"].get<double>()) +
             " m/s to a settlement of " + fmt("%.4g", sc.load.settlement) + " m");

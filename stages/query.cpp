@@ -78,6 +78,11 @@ int main(int argc, char** argv) {
   table2->add_flag("--ensemble", ensemble, ensemble_help);
   auto* ratios = app.add_subcommand("ratios", "group-pile ratios per bed: three-pile centre over single pile");
   ratios->add_flag("--ensemble", ensemble, std::string(ensemble_help) + "; open − closed paired per bed");
+  std::string study;
+  auto* studies = app.add_subcommand(
+      "studies", "speed against accuracy: one row per variant of each study (its cost, its answer, its change "
+                 "against the study's reference and against halving and doubling, the quasi-static check)");
+  studies->add_option("--study", study, "only this study (e.g. load_rate)");
   std::string statement;
   auto* sql = app.add_subcommand("sql", "run one read-only SQL statement");
   sql->add_option("STATEMENT", statement, "e.g. \"SELECT * FROM metrics\"")->required();
@@ -88,7 +93,7 @@ int main(int argc, char** argv) {
     return app.exit(e) == 0 ? kExitOk : kExitInput;
   }
   if (app.get_subcommands().empty()) {
-    std::cerr << "pilebed-query: expected a subcommand: runs, cases, lineage, table2, ratios or sql (see --help)\n";
+    std::cerr << "pilebed-query: expected a subcommand: runs, cases, lineage, table2, ratios, studies or sql (see --help)\n";
     return kExitInput;
   }
 
@@ -121,6 +126,9 @@ int main(int argc, char** argv) {
       result = index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kTable2CaseOrder) + ", load_run_id");
     } else if (*ratios) {
       result = index.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
+    } else if (*studies) {
+      result = index.query("SELECT * FROM study_variants WHERE (?1 = '' OR study = ?1) ORDER BY study, seed, value, variant",
+                           {study});
     } else if (*sql) {
       result = index.query(statement);
     }

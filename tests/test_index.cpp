@@ -226,9 +226,9 @@ TEST_F(IndexTest, MigratesAVersion1Index) {
   expect_input_error_naming(old, [&] { Index reader(old, Index::Mode::read_only); }, "migrate");
 
   Index ix(old);
-  EXPECT_EQ(ix.schema_version(), 2);
+  EXPECT_EQ(ix.schema_version(), kIndexSchemaVersion);  // 1 to 2, then every later migration
   const Table versions = ix.query("SELECT version FROM schema_version ORDER BY version");
-  ASSERT_EQ(versions.rows.size(), 2u);
+  ASSERT_EQ(versions.rows.size(), static_cast<std::size_t>(kIndexSchemaVersion));
   EXPECT_EQ(cell(versions, 1, "version"), "2");
   {
     Index fresh(file("fresh.sqlite"));
@@ -279,7 +279,7 @@ TEST_F(IndexTest, MigratesAVersion1Index) {
   EXPECT_EQ(ix.begin_run(later), 11);
   expect_input_error_naming(old, [&] { ix.add_capacities(99, {Capacity{}}); });
   Index again(old);  // opening it again migrates nothing
-  EXPECT_EQ(count(again, "SELECT count(*) FROM schema_version"), 2);
+  EXPECT_EQ(count(again, "SELECT count(*) FROM schema_version"), kIndexSchemaVersion);
 }
 
 // A version 1 file whose rows break a foreign key (written with the keys off) cannot be migrated: the

@@ -30,9 +30,12 @@ constexpr std::string_view kSchemaSql =
 // kMigrations[v - 1] upgrades an index from version v to v + 1, inside the transaction that also records
 // the new version; each is a copy of results_schema/migrations/<v>_to_<v+1>.sql, embedded the way the
 // schema is.
-constexpr std::array<std::string_view, 1> kMigrations{
+constexpr std::array<std::string_view, 2> kMigrations{
     std::string_view{
 #include "index_migration_1_to_2.inc"
+    },
+    std::string_view{
+#include "index_migration_2_to_3.inc"
     },
 };
 static_assert(kMigrations.size() == kIndexSchemaVersion - 1,
@@ -606,6 +609,38 @@ void Index::add_ledger(std::int64_t run_id, const std::vector<LedgerRow>& rows) 
   tx.commit();
 }
 
+namespace {
+// A variant's name: letters, digits, '_', '.', '-' (a value such as v0.15 or dt_0.05), at most 64.
+void check_variant_name(const std::string& name, const std::string& source) {
+  bool ok = !name.empty() && name.size() <= 64;
+  for (char c : name)
+    ok = ok && ((c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '.' ||
+                c == '-');
+  if (!ok)
+    throw InputError(source, "study_runs.variant", "a variant name: 1 to 64 letters, digits, '_', '.' or '-'",
+                     "\"" + name + "\"");
+}
+}  // namespace
+
+void Index::add_study_run(std::int64_t run_id, const StudyTag& tag) {
+  check_stage_name(tag.study, impl_->path, "study_runs.study");
+  check_variant_name(tag.variant, impl_->path);
+  Transaction tx(*this);
+  Stmt s(*impl_, "INSERT INTO study_runs (run_id, study, variant, value, reference) VALUES (?1, ?2, ?3, ?4, ?5)",
+         "study_runs");
+  s.bind(1, run_id).bind(2, tag.study).bind(3, tag.variant).bind(4, tag.value).bind(5, std::int64_t{tag.reference});
+  s.run();
+  tx.commit();
+}
+
+void Index::set_run_message(std::int64_t run_id, const std::string& message) {
+  Transaction tx(*this);
+  Stmt s(*impl_, "UPDATE runs SET message = ?2 WHERE run_id = ?1 AND status <> 'running'", "runs");
+  s.bind(1, run_id).bind(2, message);
+  s.run();
+  tx.commit();
+}
+
 std::vector<RunRecord> Index::lineage(std::int64_t run_id) const {
   // parent_run_id < run_id (a CHECK in the schema) makes the walk end.
   Stmt s(*impl_,
@@ -851,6 +886,9 @@ Index::MergeSummary Index::merge_records(const std::vector<std::string>& records
               "INSERT INTO ledger (run_id, stage, step, time_s, E_pot, E_kin, E_strain, D_visc, D_fric, W_boundary,"
               " err_abs, err_rel) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
               "ledger");
+    copy_rows(from, r.run_id, "SELECT study, variant, value, reference FROM study_runs WHERE run_id = ?1", *impl_, id,
+              "INSERT INTO study_runs (run_id, study, variant, value, reference) VALUES (?1, ?2, ?3, ?4, ?5)",
+              "study_runs");
     ++sum.runs_added;
   }
   tx.commit();

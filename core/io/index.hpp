@@ -24,7 +24,7 @@
 namespace pilebed {
 
 // The schema version this build writes (results_schema/index.md, "Changing the schema").
-inline constexpr int kIndexSchemaVersion = 2;
+inline constexpr int kIndexSchemaVersion = 3;
 
 // The stages of this build's pipeline. The index takes any stage name (check_stage_name): a new stage
 // needs no schema change, and these are only the names the stage executables record.
@@ -120,6 +120,15 @@ struct LedgerRow {
   double err_abs = 0, err_rel = 0;
 };
 
+// A run made as one variant of a study (the stage's --study and --variant; table study_runs): one
+// setting of one knob. reference: the study's most accurate setting, which the others are compared with.
+struct StudyTag {
+  std::string study;            // the knob, e.g. load_rate: a name check_stage_name would take
+  std::string variant;          // its setting, e.g. v0.15 (letters, digits, '_', '.', '-')
+  std::optional<double> value;  // the knob's value, for ordering and the halving/doubling check
+  bool reference = false;
+};
+
 // The answer to a query, as text: what a report prints, not what a computation reads.
 struct Table {
   struct Cell {
@@ -192,6 +201,11 @@ class Index {
   void add_capacities(std::int64_t run_id, const std::vector<Capacity>& capacities);
   void add_metrics(std::int64_t run_id, const std::vector<Metric>& metrics);
   void add_ledger(std::int64_t run_id, const std::vector<LedgerRow>& rows);
+  // Tags a run as a variant of a study. InputError naming the index and the field for a study or variant
+  // name outside the spelling StudyTag gives.
+  void add_study_run(std::int64_t run_id, const StudyTag& tag);
+  // Replaces a finished run's message (why it failed: the stage's error, known only after the run ended).
+  void set_run_message(std::int64_t run_id, const std::string& message);
 
   // The run and its ancestors, the run first, the root (no parent) last.
   std::vector<RunRecord> lineage(std::int64_t run_id) const;

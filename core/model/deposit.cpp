@@ -68,7 +68,7 @@ Progress start_progress(const Setup& s, const Log& log) {
   w.params.gx = 0;
   w.params.gy = -scene.gravity;
   w.params.skin = scene.skin;
-  apply_numerics(w.params, scene.numerics);
+  apply_numerics(w.params, scene);
   w.set_materials(s.table.size(), s.settle);
   p.n_boundary = build_chamber(w, s);
   prepare(w);

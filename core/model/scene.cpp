@@ -184,9 +184,10 @@ void read_load(const Reader& r, LoadSpec& out) {
 
 void read_numerics(const Reader& r, NumericsSpec& out) {
   const json& c = r.section("numerics");
-  r.only(c, "numerics", {"max_overlap_ratio", "allow_unstable_dt"});
+  r.only(c, "numerics", {"max_overlap_ratio", "allow_unstable_dt", "resort_every"});
   r.field(c, "numerics", "max_overlap_ratio", out.max_overlap_ratio);
   r.field(c, "numerics", "allow_unstable_dt", out.allow_unstable_dt);
+  r.field(c, "numerics", "resort_every", out.resort_every);
 }
 
 // Ranges: one message per bad field (the first in this order).
@@ -220,6 +221,9 @@ void check_ranges(const std::string& file, const Scene& s) {
   if (!(s.numerics.max_overlap_ratio > 0 && s.numerics.max_overlap_ratio <= 2))
     throw InputError(file, "numerics.max_overlap_ratio", "a number in (0, 2] (an overlap of the smaller radius)",
                      std::to_string(s.numerics.max_overlap_ratio));
+  if (s.numerics.resort_every < 0)
+    throw InputError(file, "numerics.resort_every", "an integer >= 0 (neighbour rebuilds between re-sorts; 0: never)",
+                     std::to_string(s.numerics.resort_every));
   if (!(s.pile.gap >= 0)) throw InputError(file, "pile.gap", "a number >= 0");
   if (!is_wall_model(s.pile.wall_model)) throw InputError(file, "pile.wall_model", kWallModels, s.pile.wall_model);
   positive(file, "pile.element_radius", s.pile.element_radius);
@@ -291,9 +295,11 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
 
 bool is_wall_model(const std::string& s) { return s == "capsule" || s == "elements" || s == "capsule_tip"; }
 
-void apply_numerics(SimParams& p, const NumericsSpec& n) {
-  p.max_overlap_ratio = n.max_overlap_ratio;
-  p.allow_unstable_dt = n.allow_unstable_dt;
+void apply_numerics(SimParams& p, const Scene& s) {
+  p.max_overlap_ratio = s.numerics.max_overlap_ratio;
+  p.allow_unstable_dt = s.numerics.allow_unstable_dt;
+  p.resort_every = s.numerics.resort_every;
+  p.skin = s.skin;
 }
 
 int layout_pipe_count(const std::string& layout) {
@@ -342,7 +348,8 @@ json to_json(const Scene& s) {
       {"load", {{"settlement", s.load.settlement}, {"rate", s.load.rate}, {"dt", s.load.dt},
                 {"record_every", s.load.record_every}}},
       {"numerics", {{"max_overlap_ratio", s.numerics.max_overlap_ratio},
-                    {"allow_unstable_dt", s.numerics.allow_unstable_dt}}},
+                    {"allow_unstable_dt", s.numerics.allow_unstable_dt},
+                    {"resort_every", s.numerics.resort_every}}},
   };
 }
 

@@ -93,6 +93,7 @@ struct LoadSpec {
 struct NumericsSpec {
   double max_overlap_ratio = 0.5;  // overlap / smaller radius that stops a run (SimParams::max_overlap_ratio)
   bool allow_unstable_dt = false;  // accept dt above dt_safety x the critical step (stability studies)
+  int resort_every = 50;           // re-sort bodies spatially every N neighbour rebuilds (0: never); speed only
 };
 
 struct Scene {
@@ -119,8 +120,10 @@ struct Scene {
 bool is_wall_model(const std::string& s);
 inline constexpr const char* kWallModels = "\"capsule\", \"elements\" or \"capsule_tip\"";
 
-// The scene's numerical limits into the world's parameters (every stage, before it steps).
-void apply_numerics(SimParams& p, const NumericsSpec& n);
+// The scene's numerical settings into the world's parameters (every stage, before it steps): the limits
+// of `numerics`, its re-sort cadence and the Verlet skin. The last two change the speed, not the answer
+// beyond round-off (the studies show it).
+void apply_numerics(SimParams& p, const Scene& s);
 
 // Reads a scene file (JSON; unknown keys are errors, so typos do not pass
 // silently) and applies overrides "section.key=value" (value parsed as JSON,

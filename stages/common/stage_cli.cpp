@@ -63,8 +63,35 @@ void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input) {
       ->capture_default_str();
   app.add_option("--checkpoint-every-steps", opt.checkpoint_steps, "rolling checkpoint interval, steps (0: off)")
       ->capture_default_str();
+  app.add_option("--study", opt.study.study, "record this run as a variant of a study (the knob's name, e.g. load_rate)");
+  app.add_option("--variant", opt.study.variant, "the variant's name within --study (e.g. v0.15)");
+  app.add_option("--study-value", opt.study.value, "the knob's value of this variant (ordering, halving and doubling)");
+  app.add_flag("--study-reference", opt.study.reference, "this variant is the study's most accurate setting");
   app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
 }
+
+namespace {
+// The run the last StageRun left failed: the error that stopped it is known only in run_stage_main's
+// handler, after the StageRun (and its index connection) is gone.
+struct FailedRun {
+  std::string path;
+  bool record = false;
+  std::int64_t run_id = 0;
+};
+thread_local std::optional<FailedRun> g_failed_run;
+
+void record_failure_message(const std::string& message) {
+  if (!g_failed_run) return;
+  const FailedRun f = *g_failed_run;
+  g_failed_run.reset();
+  try {
+    Index ix(f.path, f.record ? Index::Mode::record : Index::Mode::read_write);
+    ix.set_run_message(f.run_id, message);
+  } catch (...) {
+    // The run stays failed with the generic message; the error itself is on stderr.
+  }
+}
+}  // namespace
 
 int run_stage_main(const std::string& stage, const std::function<int()>& body) {
   const std::string who = "pilebed-" + stage + ": ";
@@ -72,15 +99,19 @@ int run_stage_main(const std::string& stage, const std::function<int()>& body) {
     return body();
   } catch (const InputError& e) {
     std::cerr << who << e.what() << "\n";
+    record_failure_message(e.what());
     return kExitInput;
   } catch (const SimulationError& e) {
     std::cerr << who << e.what() << "\n";
+    record_failure_message(e.what());
     return kExitSimulation;
   } catch (const Error& e) {
     std::cerr << who << e.what() << "\n";
+    record_failure_message(e.what());
     return kExitIo;
   } catch (const std::exception& e) {
     std::cerr << who << "internal error: " << e.what() << "\n";
+    record_failure_message(std::string("internal error: ") + e.what());
     return kExitInternal;
   }
 }
@@ -126,6 +157,8 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
   }
   log_ = std::fopen(logpath.c_str(), opt_.resume ? "a" : "w");
   if (!log_) throw InputError(logpath, "--log", "a writable run log path");
+  if (!opt_.study.study.empty() && opt_.index.empty() && opt_.record.empty())
+    throw InputError(opt_.out, "--study", "--index or --record beside it (a study's variants are rows of an index)");
   if (!opt_.index.empty() || !opt_.record.empty()) {
     index_ = opt_.record.empty() ? std::make_unique<Index>(opt_.index, Index::Mode::read_write)
                                  : std::make_unique<Index>(opt_.record, Index::Mode::record);
@@ -141,6 +174,9 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
     r.git_revision = kGitRevision;
     r.seed = static_cast<std::int64_t>(seed_);
     r.scene_digest = scene_.digest;
+    if (opt_.study.study.empty() != opt_.study.variant.empty())
+      throw InputError(opt_.index.empty() ? opt_.record : opt_.index, "--study/--variant", "both or neither");
+    Index::Transaction tx(*index_);  // the run, its parameters and its study tag land together or not at all
     run_id_ = index_->begin_run(r);
     std::vector<Parameter> params;
     for (auto& [sec, val] : scene_.canonical.items()) {
@@ -151,6 +187,8 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
       }
     }
     index_->add_parameters(run_id_, params);
+    if (!opt_.study.study.empty()) index_->add_study_run(run_id_, opt_.study);
+    tx.commit();
   }
   log("start: scene " + (opt_.scene_path.empty() ? std::string("(defaults)") : opt_.scene_path) + " (" + scene_.name +
       ", " + scene_.digest + "), seed " + std::to_string(seed_) + ", threads " + std::to_string(omp_get_max_threads()) +
@@ -221,6 +259,9 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
     m.push_back({"energy_err_rel", L.err_rel, "-"});
     m.push_back({"energy_err_abs", L.err_abs, "J"});
     m.push_back({"wall_time", wall, "s"});
+    m.push_back({"world_elements", static_cast<double>(w.el.size()), "-"});  // every element stepped (element-steps/s)
+    m.push_back({"dt", w.params.dt, "s"});
+    m.push_back({"dt_limit", w.params.dt_safety * critical_dt(w).dt_crit, "s"});
     index_->add_metrics(run_id_, m);
     if (!capacities.empty()) index_->add_capacities(run_id_, capacities);
     RunFinish f;
@@ -248,6 +289,7 @@ void StageRun::fail(const std::string& message) {
     f.message = message;
     f.wall_time_s = now_s() - t0_;
     index_->finish_run(run_id_, RunStatus::failed, f);
+    g_failed_run = FailedRun{opt_.record.empty() ? opt_.index : opt_.record, !opt_.record.empty(), run_id_};
   }
 }
 

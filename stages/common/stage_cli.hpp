@@ -34,6 +34,7 @@ struct StageOptions {
   bool resume = false;                  // --resume from the rolling checkpoint
   double checkpoint_seconds = 300;      // --checkpoint-every-s
   std::int64_t checkpoint_steps = 0;    // --checkpoint-every-steps
+  StudyTag study;                       // --study, --variant, --study-value, --study-reference (empty: none)
 };
 
 // Adds the common options. needs_input: the stage reads --in.
@@ -41,7 +42,8 @@ void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input);
 
 // The error policy of every main: runs `body`, maps InputError → 2,
 // SimulationError → 3, other pilebed::Error → 4, anything else → 70, printing
-// "pilebed-<stage>: <message>" once.
+// "pilebed-<stage>: <message>" once. A run that the error stopped gets that
+// message in the index (runs.message), so a study's failed variant says why.
 int run_stage_main(const std::string& stage, const std::function<int()>& body);
 
 // Parses the command line: an exit code to return at once (help, version, a

@@ -1,0 +1,398 @@
+#!/usr/bin/env python3
+"""Speed against accuracy, measured for every knob (`make studies`).
+
+A study is a set of variants of one base case, each one setting of one knob made with --set overrides on
+the same bed. Each variant branches from the deepest checkpoint it shares with the base case (workflows/
+pipeline.mk makes that: the bed, the installed piles, the cured piles) and runs only the stages the knob acts
+on, tagged in the scale's index with --study/--variant, so that `pilebed-query studies` lists one row per
+variant: its cost (wall time, steps, element-steps/s of the stages it ran), its answer (R_t, R_p/R_t, group
+ratios when the row's cases run), its energy error and its change against the study's most accurate setting
+and against halving and doubling.
+
+    /usr/bin/python3 workflows/studies.py --scale tiny --build build --runs runs            (every study)
+    /usr/bin/python3 workflows/studies.py --scale demo --studies load_rate cure_time        (some)
+
+A variant whose output exists is not run again; every stage runs with --resume. A variant that stops (the
+installation refusing 350 m/s, a guard) is a result, not an error: its row says why, and the studies go
+on. The report (<runs>/<scale>/studies/studies.md, one table and one figure of error against wall time per
+knob, and the recommended setting of each knob) is rewritten from the index at the end.
+"""
+import argparse
+import csv
+import io
+import json
+import os
+import subprocess
+import sys
+import time
+
+# case: (pile layout, installation folder, overrides of its cure), as workflows/cases.tsv has them.
+CASES = {
+    "single_open": ("single", "single_open", []),
+    "three_open": ("three", "three", []),
+    "three_closed": ("three", "three", ["cure.plug=frozen"]),
+}
+STAGES = ["deposit", "install", "cure", "load"]
+QS_TOL = 0.03      # the quasi-static criterion: R_t within 3% ...
+ENERGY_TOL = 0.05  # ... and the energy residual within 5% (MDPI Geotechnics 6(1):9)
+
+
+def fmt_value(v):
+    return f"{v:.6g}"
+
+
+def exact(v):
+    """A value as an override that reads back to the same double (a step at a guard's limit must not round up)."""
+    return repr(float(v))
+
+
+def study_table(scene, limits):
+    """The studies: name -> (first stage the knob acts on, [(value, [overrides])], reference value, what the
+    reference means, speed_only). `limits` holds the base runs' dt_limit per stage."""
+    pile, cure, load, parts = scene["pile"], scene["cure"], scene["load"], scene["particles"]
+    rate = load["rate"]
+    rates = sorted({0.1, 0.3, rate / 2, rate, 2 * rate})
+    dt_f = [0.05, 0.1, 0.25, 0.5, 1.0]
+    size = [0.75, 1.0, 1.5]
+    width = [0.75, 1.0, 1.5]
+    skin = scene.get("skin", 0.02)
+    resort = scene.get("numerics", {}).get("resort_every", 50)
+    t = {
+        # The resolution of any one-bed study: the same case with every step changed by a few parts per
+        # million, which changes nothing a user could mean but, a granular bed being chaotic, the path the
+        # grains take. The spread of R_t over these replicates is the floor below which a knob's change on
+        # this bed is not the knob's.
+        "replicate": ("install", [(k, [f"pile.dt={exact((1 + 1e-6 * k) * scene['pile']['dt'])}",
+                                       f"cure.dt={exact((1 + 1e-6 * k) * scene['cure']['dt'])}",
+                                       f"load.dt={exact((1 + 1e-6 * k) * scene['load']['dt'])}"]) for k in range(4)], 0,
+                      "the scale's steps; variant k: every step × (1 + k·10⁻⁶)", False),
+        "install_speed": ("install", [(v, [f"pile.install_speed={v}"]) for v in [0.7, 3.5, 35.0, 350.0]], 0.7,
+                          "the slowest driving", False),
+        "cure_time": ("cure", [(v, [f"cure.time={v}"]) for v in [0.1, 0.5, 1.0, 2.0, 3.0]], 3.0,
+                      "the longest hold", False),
+        "load_rate": ("load", [(v, [f"load.rate={fmt_value(v)}"]) for v in rates], min(rates),
+                      "the slowest loading", False),
+        "dt": ("install", [(f, [f"pile.dt={exact(f * limits['install'])}", f"cure.dt={exact(f * limits['cure'])}",
+                                f"load.dt={exact(f * limits['load'])}"]) for f in dt_f], min(dt_f),
+               "the smallest step (fraction of the largest the guard accepts)", False),
+        # Finer grains are lighter: every step scales with the size (the critical step goes as √(m/k) ∝ size
+        # in 2D), coarser ones keep the scale's.
+        "particle_scale": ("deposit", [(k, [f"particles.size_min={fmt_value(k * parts['size_min'])}",
+                                            f"particles.size_max={fmt_value(k * parts['size_max'])}"] +
+                                        [f"{sec}.dt={exact(min(1.0, k) * scene[sec]['dt'])}" for sec in ("deposit", "pile", "cure", "load")])
+                                       for k in size],
+                           min(size), "the finest particles (factor on size_min and size_max; dt scaled with them below 1)", False),
+        "chamber_width": ("deposit", [(k, [f"chamber.width={fmt_value(k * scene['chamber']['width'])}"]) for k in width],
+                          max(width), "the widest chamber (factor on chamber.width)", False),
+        "skin": ("install", [(v, [f"skin={fmt_value(v)}"]) for v in sorted({skin / 4, skin / 2, skin, 2 * skin})], skin,
+                 "the scale's skin (speed only: any change beyond round-off is a bug)", True),
+        "resort_every": ("install", [(v, [f"numerics.resort_every={v}"]) for v in sorted({0, 10, resort, 200})], resort,
+                         "the scale's cadence (speed only: any change beyond round-off is a bug)", True),
+    }
+    return t
+
+
+class Runner:
+    def __init__(self, a):
+        self.a = a
+        self.r = f"{a.runs}/{a.scale}" + (f"/seed{a.seed}" if a.seed else "")
+        self.scene = f"workflows/scales/{a.scale}.json"
+        self.index = f"{self.r}/index.sqlite"
+        self.dir = f"{self.r}/studies"
+        os.makedirs(self.dir, exist_ok=True)
+        self.log = f"{self.dir}/studies.log"
+        self.last_line = ""
+        sp = f"{self.dir}/stopped.json"
+        self.stopped = json.load(open(sp)) if os.path.exists(sp) else {}
+
+    def sh(self, cmd):
+        with open(self.log, "a") as f:
+            f.write("$ " + " ".join(cmd) + "\n")
+            f.flush()
+            p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            f.write(p.stdout)
+        self.last_line = next((x for x in reversed(p.stdout.splitlines()) if x.startswith("pilebed-")), "")
+        return p.returncode
+
+    def base(self, targets):
+        """The base case's checkpoints, made (or found) by workflows/pipeline.mk."""
+        a = self.a
+        cmd = ["make", "--no-print-directory", "-f", "workflows/pipeline.mk", f"SCALE={a.scale}", f"BUILD={a.build}",
+               f"RUNS={a.runs}", f"THREADS={a.threads}"] + ([f"SEED={a.seed}"] if a.seed else []) + targets
+        if self.sh(cmd) != 0:
+            sys.exit(f"studies: the base case failed (see {self.log}): {' '.join(cmd)}")
+
+    def stage(self, name, inp, out, sets, case, tag):
+        """One stage of one variant; True when its output exists (now or before)."""
+        if os.path.exists(out):
+            return True
+        os.makedirs(os.path.dirname(out), exist_ok=True)
+        a = self.a
+        exe = f"{a.build}/pilebed-{name}"
+        cmd = [exe] + (["--shapes", inp] if name == "deposit" else ["--in", inp]) + [
+            "--out", out, "--scene", self.scene, "--index", self.index, "--scale", a.scale, "--threads", str(a.threads),
+            "--resume", "--study", tag["study"], "--variant", tag["variant"], "--study-value", repr(tag["value"])]
+        if tag["reference"]:
+            cmd.append("--study-reference")
+        if case:
+            cmd += ["--case", case]
+        if a.seed:
+            cmd += ["--set", f"seed={a.seed}"]
+        for s in sets:
+            cmd += ["--set", s]
+        if self.sh(cmd) == 0:
+            self.stopped.pop(f"{tag['study']}/{tag['variant']}", None)
+            return True
+        # Refused before its run was recorded (a bad input leaves no trace in the index): kept here instead.
+        self.stopped[f"{tag['study']}/{tag['variant']}"] = self.last_line
+        return False
+
+
+def metric(index, stage, case, name, build):
+    """A metric of the base case's newest ok run of a stage (and case)."""
+    sql = ("SELECT m.value FROM runs r JOIN metrics m ON m.run_id = r.run_id LEFT JOIN cases c ON c.case_id = r.case_id"
+           f" WHERE r.stage = '{stage}' AND r.status = 'ok' AND m.name = '{name}'"
+           + (f" AND c.name = '{case}'" if case else "") +
+           " AND r.run_id NOT IN (SELECT run_id FROM study_runs) ORDER BY r.run_id DESC LIMIT 1")
+    out = subprocess.run([f"{build}/pilebed-query", "--index", index, "--format", "csv", "sql", sql],
+                         capture_output=True, text=True, check=True).stdout.splitlines()
+    if len(out) < 2:
+        sys.exit(f"studies: {index}: no metric {name} of a base {stage} run (run the base case with this build)")
+    return float(out[1])
+
+
+def base_scene(index, case, build):
+    """The scene as the base case's load run read it (defaults filled in, from its parameters in the index):
+    {"load": {"rate": 0.3, ...}, "skin": 0.02, ...}."""
+    sql = ("SELECT p.name, p.value FROM parameters p WHERE p.run_id = (SELECT r.run_id FROM runs r"
+           " JOIN cases c ON c.case_id = r.case_id WHERE r.stage = 'load' AND r.status = 'ok'"
+           f" AND c.name = '{case}' AND r.run_id NOT IN (SELECT run_id FROM study_runs) ORDER BY r.run_id DESC LIMIT 1)")
+    scene = {}
+    for row in query(build, index, "sql", sql):
+        sec, _, key = row["name"].partition(".")
+        v = json.loads(row["value"])
+        if key:
+            scene.setdefault(sec, {})[key] = v
+        else:
+            scene[sec] = v
+    if "load" not in scene:
+        sys.exit(f"studies: {index}: no base load run of {case} to read the scene from")
+    return scene
+
+
+def run_studies(a):
+    R = Runner(a)
+    cases = a.cases
+    R.base([f"{R.r}/{c}/loaded.h5" for c in cases])
+    scene = base_scene(R.index, cases[0], a.build)
+    limits = {s: metric(R.index, s, cases[0], "dt_limit", a.build) for s in ["install", "cure", "load"]}
+    table = study_table(scene, limits)
+    names = a.studies or list(table)
+    for n in names:
+        if n not in table:
+            sys.exit(f"studies: --studies: expected some of {', '.join(table)}, not '{n}'")
+    timing_path = f"{R.dir}/timing.json"
+    timing = json.load(open(timing_path)) if os.path.exists(timing_path) else {}
+    for n in names:
+        first, variants, ref, _, _ = table[n]
+        t0 = time.monotonic()
+        for value, sets in variants:
+            tag = {"study": n, "variant": f"v{fmt_value(value)}", "value": value, "reference": value == ref}
+            d = f"{R.dir}/{n}/{tag['variant']}"
+            bed = f"{R.r}/bed.h5"
+            ok = True
+            if first == "deposit":
+                bed = f"{d}/bed.h5"
+                ok = R.stage("deposit", f"{R.r}/shapes.h5", bed, sets, None, tag)
+            for c in cases:
+                layout, inst, cure_sets = CASES[c]
+                case_sets = [f"pile.layout={layout}"] + sets
+                installed = f"{R.r}/{inst}/installed.h5"
+                if ok and STAGES.index(first) <= STAGES.index("install"):
+                    installed = f"{d}/{inst}/installed.h5"
+                    ok = R.stage("install", bed, installed, case_sets, inst if inst in CASES else c, tag)
+                cured = f"{R.r}/{c}/cured.h5"
+                if ok and STAGES.index(first) <= STAGES.index("cure"):
+                    cured = f"{d}/{c}/cured.h5"
+                    ok = R.stage("cure", installed, cured, case_sets + cure_sets, c, tag)
+                if ok:
+                    ok = R.stage("load", cured, f"{d}/{c}/loaded.h5", case_sets, c, tag)
+                if not ok:
+                    print(f"studies: {n} {tag['variant']} {c}: stopped (its row says why; {R.log})", flush=True)
+                    break
+            if ok:
+                print(f"studies: {n} {tag['variant']}: done", flush=True)
+        timing[n] = timing.get(n, 0.0) + (time.monotonic() - t0)
+        with open(timing_path, "w") as f:
+            json.dump(timing, f, indent=1)
+        with open(f"{R.dir}/stopped.json", "w") as f:
+            json.dump(R.stopped, f, indent=1)
+    return R, table, timing
+
+
+def query(build, index, *args):
+    out = subprocess.run([f"{build}/pilebed-query", "--index", index, "--format", "csv"] + list(args),
+                         capture_output=True, text=True, check=True).stdout
+    return list(csv.DictReader(io.StringIO(out)))
+
+
+def num(x):
+    return None if x in (None, "") else float(x)
+
+
+def cell(x, f="{:.4g}"):
+    return "–" if x is None else f.format(x)
+
+
+def recommend(rows, speed_only):
+    """The cheapest variant that meets the criteria (speed-only knobs: that changes R_t by round-off at most)."""
+    good = []
+    for r in rows:
+        if r["failed_runs"] not in ("0", "") or num(r["R_t"]) is None:
+            continue
+        if speed_only:
+            d = num(r["dR_t_vs_reference"])
+            if d is not None and abs(d) <= 1e-9:
+                good.append(r)
+        elif r["quasi_static"] == "1":
+            good.append(r)
+    return min(good, key=lambda r: num(r["wall_time_s"])) if good else None
+
+
+def report(a, R, table, timing):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = query(a.build, R.index, "studies")
+    figs = f"{R.dir}/figures"
+    os.makedirs(figs, exist_ok=True)
+    with open(f"{R.dir}/studies.csv", "w") as f:
+        if rows:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    out = [f"# Speed against accuracy — scale `{a.scale}`" + (f", bed seed {a.seed}" if a.seed else ""), "",
+           f"Index `{R.index}`; every number is `pilebed-query --index {R.index} studies` (also `studies.csv`). Cost: "
+           "wall time and steps of the stages the variant ran itself (it branches from the deepest checkpoint it "
+           "shares with the base case), on " + f"{a.threads} thread(s). R_t = R_p + R_s of the reported pile at 0.1 D "
+           f"(Table 2's sum), kN/m. ΔR_t: against the study's reference (its most accurate setting), and the "
+           f"largest against the variants at half and at double the value. Quasi-static: both within {QS_TOL:.0%}, "
+           f"energy error within {ENERGY_TOL:.0%}, nothing stopped.", ""]
+    stopped = {}
+    sp = f"{R.dir}/stopped.json"
+    if os.path.exists(sp):
+        stopped = json.load(open(sp))
+    reps = [abs(num(r["dR_t_vs_reference"])) for r in rows
+            if r["study"] == "replicate" and num(r["dR_t_vs_reference"]) is not None]
+    floor_rt = max(reps) if len(reps) > 1 else None
+    if floor_rt is not None:
+        out += ["## The resolution of one bed", "",
+                f"The `replicate` study runs the base case again with every step changed by 1 to 3 parts per "
+                f"million: nothing a user could mean, but the grains take another path. R_t moved by up to "
+                f"**{floor_rt:.1%}** between these replicates. A change of a knob on this bed smaller than that is "
+                "not the knob's: where the floor is above the 3% criterion, one bed cannot decide the criterion "
+                "and the recommendation below is only as good as the floor (run more beds, `--seed`).", ""]
+    rec = []
+    for n, (first, variants, ref, what, speed_only) in table.items():
+        rs = [r for r in rows if r["study"] == n]
+        gone = [(f"v{fmt_value(v)}", stopped[f"{n}/v{fmt_value(v)}"]) for v, _ in variants
+                if f"{n}/v{fmt_value(v)}" in stopped and not any(r["variant"] == f"v{fmt_value(v)}" for r in rs)]
+        if not rs and not gone:
+            continue
+        out += [f"## {n}", "", f"Branches from the {'shapes' if first == 'deposit' else 'bed' if first == 'install' else 'installed piles' if first == 'cure' else 'cured piles'}; "
+                f"reference: {what} ({fmt_value(ref)}). The study took {timing.get(n, 0):.0f} s of wall time.", "",
+                "| variant | wall s | steps | element-steps/s | R_t | R_p/R_t | open ratio | closed ratio | energy err | ΔR_t vs ref | ΔR_t ½×/2× | quasi-static | stopped |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rs:
+            rt = num(r["R_t"])
+            out.append("| " + " | ".join([
+                r["variant"] + (" (ref)" if r["reference"] == "1" else ""), cell(num(r["wall_time_s"]), "{:.1f}"),
+                r["steps"] or "–", cell(num(r["element_steps_per_s"]), "{:.3g}"),
+                cell(None if rt is None else rt / 1e3, "{:,.0f}"), cell(num(r["R_p_over_R_t"]), "{:.3f}"),
+                cell(num(r["three_open_ratio"]), "{:.3f}"), cell(num(r["three_closed_ratio"]), "{:.3f}"),
+                cell(num(r["energy_err_rel"]), "{:.2e}"), cell(num(r["dR_t_vs_reference"]), "{:+.2e}"),
+                cell(num(r["dR_t_half_double"]), "{:.2e}"),
+                {"1": "yes", "0": "no"}.get(r["quasi_static"], "–"),
+                (r["failure"] or "").replace("|", "/")[:160] or "–"]) + " |")
+        for v, why in gone:
+            out.append(f"| {v} | – | – | – | – | – | – | – | – | – | – | – | refused before its run was recorded: "
+                       f"{why.replace('|', '/')[:200]} |")
+        best = recommend(rs, speed_only)
+        if best:
+            line = (f"Cheapest setting that meets the criteria: **{best['variant']}** ({num(best['wall_time_s']):.1f} s, "
+                    f"ΔR_t {num(best['dR_t_vs_reference']):+.2%} against the reference).")
+            if floor_rt is not None and n != "replicate" and not speed_only and abs(num(best["dR_t_vs_reference"])) < floor_rt:
+                line += f" Its change is within this bed's replicate spread ({floor_rt:.1%})."
+        else:
+            line = "No setting meets the criteria on this bed: the reference is the only safe choice measured."
+        out += ["", line, ""]
+        rec.append((n, best, line))
+        # The trade at a glance: |ΔR_t| against wall time, log axes; the reference as a vertical line.
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        floor = 1e-16
+        for r in rs:
+            wt, d = num(r["wall_time_s"]), num(r["dR_t_vs_reference"])
+            if wt is None or wt <= 0:
+                continue
+            if r["reference"] == "1":
+                ax.axvline(wt, color="0.6", ls="--", lw=1)
+                ax.annotate(f"{r['variant']} (ref)", (wt, floor * 10), fontsize=7, rotation=90, va="bottom", ha="right")
+                continue
+            if d is None:
+                ax.plot(wt, 1.0, "x", color="tab:red")
+                ax.annotate(f"{r['variant']} stopped", (wt, 1.0), fontsize=7, xytext=(3, -8), textcoords="offset points")
+                continue
+            y = max(abs(d), floor)
+            ax.plot(wt, y, "o", color="tab:blue" if r["quasi_static"] == "1" else "tab:orange")
+            ax.annotate(r["variant"], (wt, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.axhline(QS_TOL, color="tab:green", lw=1, ls=":")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_ylim(floor / 2, 2)
+        ax.set_xlabel("wall time of the variant's own stages (s)")
+        ax.set_ylabel("|R_t − R_t(reference)| / R_t(reference)")
+        ax.set_title(f"{n} ({a.scale}): error against cost", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(f"{figs}/study_{n}.png", dpi=120)
+        plt.close(fig)
+        out += [f"![{n}](figures/study_{n}.png)", ""]
+    out += ["## Recommended settings", "", "| knob | cheapest setting that meets the criteria |", "|---|---|"]
+    out += [f"| {n} | {line} |" for n, _, line in rec]
+    out.append("")
+    tmp = f"{R.dir}/studies.md.tmp"
+    with open(tmp, "w") as f:
+        f.write("\n".join(out))
+    os.replace(tmp, f"{R.dir}/studies.md")
+    print(f"studies: report {R.dir}/studies.md, figures in {figs}/")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scale", default="demo")
+    ap.add_argument("--seed", type=int, default=None, help="bed seed (default: the scale's bed, runs/<scale>/)")
+    ap.add_argument("--build", default="build")
+    ap.add_argument("--runs", default="runs")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--studies", nargs="*", default=None, help="the studies to run (default: every one)")
+    ap.add_argument("--cases", nargs="+", default=["single_open"], choices=list(CASES),
+                    help="cases of each variant (default: the single open pile; the row's cases add group ratios)")
+    ap.add_argument("--report-only", action="store_true", help="rewrite the report from the index, run nothing")
+    a = ap.parse_args()
+    if a.cases[0] != "single_open":
+        ap.error("--cases: single_open first (the ratios' denominator)")
+    if a.report_only:
+        R = Runner(a)
+        cases = a.cases
+        scene = base_scene(R.index, cases[0], a.build)
+        limits = {s: metric(R.index, s, cases[0], "dt_limit", a.build) for s in ["install", "cure", "load"]}
+        table = study_table(scene, limits)
+        tp = f"{R.dir}/timing.json"
+        timing = json.load(open(tp)) if os.path.exists(tp) else {}
+    else:
+        R, table, timing = run_studies(a)
+    report(a, R, table, timing)
+
+
+if __name__ == "__main__":
+    main()
