@@ -37,7 +37,8 @@ int main(int argc, char** argv) {
     const Scene& sc = run.scene();
 
     apply_numerics(w.params, sc);
-    const Phase ph = begin_cure(w, L, st, sc.cure);
+    const Phase ph = begin_cure(w, L, st, sc.cure, sc.numerics.freeze_far_field);
+    if (const std::string note = far_field_note(st, "cure"); !note.empty()) run.log(note);
     const int frozen = st.meta["plug"]["total"].get<int>();
     run.log("plug: " + sc.cure.plug + (frozen ? ", " + std::to_string(frozen) + " particles frozen into the pipes" : "") +
             "; holding " + std::to_string(ph.steps) + " steps (" + fmt("%.4g", st.meta["cure"]["time"].get<double>()) +
@@ -67,6 +68,7 @@ int main(int argc, char** argv) {
         {"quasi_static_err", s.quasi_static, "-"},
         {"quasi_static_err_mean_last10pct", s.quasi_static_mean, "-"},
         {"frozen_particles", static_cast<double>(s.frozen), "-"},
+        {"far_field_frozen", static_cast<double>(far_field_frozen(st, "cure")), "-"},
         {"R_p_end", r.r_p, "N/m"},
         {"R_s_end", r.r_s, "N/m"},
         {"R_s_direct_end", r.r_s_direct, "N/m"},

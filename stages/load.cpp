@@ -42,7 +42,8 @@ int main(int argc, char** argv) {
     const Scene& sc = run.scene();
 
     apply_numerics(w.params, sc);
-    const Phase ph = begin_load(w, L, st, sc.load);
+    const Phase ph = begin_load(w, L, st, sc.load, sc.numerics.freeze_far_field);
+    if (const std::string note = far_field_note(st, "load"); !note.empty()) run.log(note);
     run.log("loading " + std::to_string(ph.steps) + " steps at " + fmt("%.6g", st.meta["load"]["rate"].get<double>()) +
             " m/s to a settlement of " + fmt("%.4g", sc.load.settlement) + " m");
     RunOptions ro = run.run_options(ph.steps);
@@ -70,6 +71,7 @@ int main(int argc, char** argv) {
             "beneath the tip " + fmt("%.3f", r.ring_share()) + " (window " + fmt("%.3g", L.ring_window) + " m); D/d50 " +
             fmt("%.3g", d_over_d50));
     std::vector<Metric> metrics = {
+        {"far_field_frozen", static_cast<double>(far_field_frozen(st, "load")), "-"},
         {"R_p_over_R_t", r.r_p / r.r_t, "-"},
         {"R_p_over_R_t_max", m.r_p / m.r_t, "-"},
         {"q_u", 1e-3 * qu, "kN/m2"},

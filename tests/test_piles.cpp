@@ -1371,5 +1371,99 @@ TEST(RingCore, StacksUnderTheWallAndUnderTheCore) {
   EXPECT_NEAR(h.ring, part, 1e-6 * part);
 }
 
+
+// ---- far field ----------------------------------------------------------------------------------
+
+// The bodies frozen are exactly those whose every element lies farther than the distance from the row's
+// box (outer faces, from the tip up), measured as Euclidean distance (a corner body counts its diagonal),
+// worked out by hand below; they become fixed, at rest, driven, and two of them touching get no contact.
+TEST(FarField, FreezesExactlyTheBodiesBeyondTheDistance) {
+  OnePipe o = one_pipe(three_materials());
+  World& w = o.w;
+  const double x1 = o.L.pipes[0].x + 0.2, xa = o.L.pipes[0].x, r = 0.04, d = 0.3;
+  const int side_far = add_disc(w, x1 + 0.5, 1.5, r);            // 0.5 - r = 0.46 > 0.3: frozen
+  const int side_near = add_disc(w, x1 + 0.2, 1.5, r);           // 0.16: free
+  const int below = add_disc(w, xa, o.tip - 0.6, r);             // 0.56 below the tip: frozen
+  const int corner = add_disc(w, x1 + 0.3, o.tip - 0.3, r);      // hypot 0.424 - r = 0.384: frozen (each axis 0.26)
+  const int corner_near = add_disc(w, x1 + 0.2, o.tip - 0.2, r); // hypot 0.283 - r = 0.243: free
+  const int inside = add_disc(w, xa, 1.5, r);                    // inside the pipe: free
+  const int touching = add_disc(w, x1 + 0.5 + 2 * r - 1e-4, 1.5, r);  // touches side_far, far too: frozen
+  const int clump = add_clump(w, x1 + 0.32, 1.8, 0.0, r, 0.1);   // elements at 0.27 and 0.37 (- r): free
+  w.bvx[w.body_slot[side_far]] = 0.3;
+  w.bw[w.body_slot[side_far]] = 2.0;
+  prepare(w);
+  auto touching_pair = [&](int a, int b) {
+    for (std::size_t k = 0; k < w.n_cc; ++k) {
+      const auto p = body_id_of_element(w, w.contacts[k].a), q = body_id_of_element(w, w.contacts[k].b);
+      if ((p == a && q == b) || (p == b && q == a)) return true;
+    }
+    return false;
+  };
+  ASSERT_TRUE(touching_pair(side_far, touching));
+
+  const FarFieldResult res = freeze_far_field(w, o.L, d);
+  EXPECT_EQ(res.frozen, 4);
+  EXPECT_DOUBLE_EQ(res.x0, xa - 0.2);
+  EXPECT_DOUBLE_EQ(res.x1, x1);
+  EXPECT_DOUBLE_EQ(res.y0, o.tip);
+  for (int id : {side_far, below, corner, touching}) {
+    const int b = w.body_slot[id];
+    EXPECT_EQ(w.bkind[b], BodyKind::Fixed) << id;
+    EXPECT_EQ(w.bvx[b], 0.0);
+    EXPECT_EQ(w.bw[b], 0.0);
+    EXPECT_EQ(w.binvm[b], 0.0);
+    for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) EXPECT_EQ(w.el[k].driven, 1);
+  }
+  for (int id : {side_near, corner_near, inside, clump}) EXPECT_EQ(w.bkind[w.body_slot[id]], BodyKind::Dynamic) << id;
+  EXPECT_FALSE(w.list_valid);
+  prepare(w);
+  EXPECT_FALSE(touching_pair(side_far, touching));  // two frozen bodies: no contact computed
+  // A larger distance freezes none of the rest; a distance must be positive.
+  EXPECT_EQ(freeze_far_field(w, o.L, 1.0).frozen, 0);
+  EXPECT_THROW(freeze_far_field(w, o.L, 0.0), Error);
+}
+
+// A column of discs beside the pipe, its lower part below the frozen depth: the frozen discs do not move
+// by one bit over 4,000 steps, the free ones above settle on them, the top frozen disc carries their weight
+// (the closed form Σ m g), and the ledger closes.
+TEST(FarField, AFrozenBaseCarriesTheFreeColumnAndTheLedgerCloses) {
+  const Threads one(1);
+  OnePipe o = one_pipe(three_materials());
+  World& w = o.w;
+  const double r = 0.04, x = o.L.pipes[0].x + 0.2 + 0.1;
+  std::vector<int> col;
+  for (int i = 0; i < 20; ++i) col.push_back(add_disc(w, x, r + 2 * r * i - 1e-5 * i, r));
+  prepare(w);
+  // Frozen below tip − 0.3 − r = 0.66 (centres): discs 0..7 (centre 0.04 + 0.08 i − 1e-5 i < 0.66).
+  const FarFieldResult res = freeze_far_field(w, o.L, 0.3);
+  ASSERT_EQ(res.frozen, 8);
+  for (int i = 0; i < 20; ++i)
+    EXPECT_EQ(w.bkind[w.body_slot[col[i]]], i < 8 ? BodyKind::Fixed : BodyKind::Dynamic) << i;
+  std::vector<double> x0, y0;
+  for (int i = 0; i < 8; ++i) x0.push_back(w.bx[w.body_slot[col[i]]]), y0.push_back(w.by[w.body_slot[col[i]]]);
+  prepare(w);
+  reset_ledger(w);
+  RunOptions ro;
+  ro.total_steps = 4000;
+  ro.progress = [](const RunProgress&) {};
+  StageState st;
+  run_steps(w, ro, st, make_provenance("cure"));
+  for (int i = 0; i < 8; ++i) {
+    EXPECT_EQ(w.bx[w.body_slot[col[i]]], x0[i]);
+    EXPECT_EQ(w.by[w.body_slot[col[i]]], y0[i]);
+  }
+  double weight = 0;
+  for (int i = 8; i < 20; ++i) weight += w.bm[w.body_slot[col[i]]] * -w.params.gy;
+  double fy = 0;
+  for (std::size_t k = 0; k < w.n_cc; ++k) {
+    const auto a = body_id_of_element(w, w.contacts[k].a), b = body_id_of_element(w, w.contacts[k].b);
+    if (a == col[7] && b == col[8]) fy -= w.cforce[k].fy;  // force on a (the frozen disc) from b
+    if (a == col[8] && b == col[7]) fy += w.cforce[k].fy;  // force on the free disc from the frozen one
+  }
+  EXPECT_NEAR(fy, weight, 0.01 * weight);
+  const Ledger& L = evaluate_ledger(w);
+  EXPECT_LT(std::fabs(L.err_rel), 5e-3);
+}
+
 }  // namespace
 }  // namespace pilebed

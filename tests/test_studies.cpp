@@ -163,7 +163,8 @@ TEST(WorkflowStudies, TinyScaleEveryKnob) {
   // One row per variant of every study (workflows/studies.py's table), the knob's name first.
   const std::map<std::string, int> expected = {{"replicate", 4}, {"install_speed", 4}, {"cure_time", 5},
                                                {"load_rate", 4},  {"dt", 5},           {"particle_scale", 3},
-                                               {"chamber_width", 3}, {"skin", 4},      {"resort_every", 4}};
+                                               {"chamber_width", 3}, {"skin", 4},      {"resort_every", 4},
+                                               {"far_field", 5}};
   const Table counts = ix.query("SELECT study, count(*) AS n FROM study_variants GROUP BY study ORDER BY study");
   std::map<std::string, int> got;
   for (std::size_t i = 0; i < counts.rows.size(); ++i) got[cell(counts, i, "study")] = std::stoi(cell(counts, i, "n"));
@@ -205,6 +206,18 @@ TEST(WorkflowStudies, TinyScaleEveryKnob) {
                 .rows.size(),
             5u);
   EXPECT_EQ(std::stoi(cell(ix.query("SELECT count(*) AS n FROM runs WHERE stage = 'deposit'"), 0, "n")), 7);
+
+  // The far field frozen: more bodies (or as many) the nearer the freeze comes to the row (metric far_field_frozen of
+  // the cure runs), none with it off, and the same base state for every variant (each cures the base
+  // installation).
+  const Table ff = ix.query(
+      "SELECT s.value, m.value AS frozen FROM study_runs s JOIN runs r ON r.run_id = s.run_id JOIN metrics m ON"
+      " m.run_id = r.run_id AND m.name = 'far_field_frozen' WHERE s.study = 'far_field' AND r.stage = 'cure'"
+      " ORDER BY s.value");
+  ASSERT_EQ(ff.rows.size(), 5u);
+  EXPECT_EQ(number(ff, 0, "frozen"), 0.0);
+  for (std::size_t i = 2; i < 5; ++i) EXPECT_LE(number(ff, i, "frozen"), number(ff, i - 1, "frozen")) << i;
+  EXPECT_GT(number(ff, 1, "frozen"), number(ff, 3, "frozen"));
 
   // The dt study spans 0.05 to 1 of the largest step the guard accepts, and the largest runs.
   const Table dt = ix.query("SELECT value, steps, failed_runs FROM study_variants WHERE study = 'dt' ORDER BY value");

@@ -84,6 +84,11 @@ def study_table(scene, limits):
                            min(size), "the finest particles (factor on size_min and size_max; dt scaled with them below 1)", False),
         "chamber_width": ("deposit", [(k, [f"chamber.width={fmt_value(k * scene['chamber']['width'])}"]) for k in width],
                           max(width), "the widest chamber (factor on chamber.width)", False),
+        # Model only what the scene needs: curing and loading with the soil beyond k pile diameters of the
+        # row frozen (numerics.freeze_far_field); off is the reference.
+        "far_field": ("cure", [(k, [f"numerics.freeze_far_field={exact(k * pile['diameter'])}"]) for k in [0, 1, 2, 4, 8]],
+                      0, "nothing frozen (variant k: the soil beyond k D of the row frozen while curing and loading)",
+                      False),
         "skin": ("install", [(v, [f"skin={fmt_value(v)}"]) for v in sorted({skin / 4, skin / 2, skin, 2 * skin})], skin,
                  "the scale's skin (speed only: any change beyond round-off is a bug)", True),
         "resort_every": ("install", [(v, [f"numerics.resort_every={v}"]) for v in sorted({0, 10, resort, 200})], resort,

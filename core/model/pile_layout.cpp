@@ -486,6 +486,51 @@ PileLayout layout_from_json(const json& j, const World& w, const std::string& fi
   return L;
 }
 
+// ---- far field ----------------------------------------------------------------------------------
+
+FarFieldResult freeze_far_field(World& w, const PileLayout& L, double distance) {
+  if (!(distance > 0)) throw Error("freeze_far_field: distance must be > 0, got " + num(distance));
+  FarFieldResult res;
+  res.x0 = std::numeric_limits<double>::infinity();
+  res.x1 = -res.x0;
+  res.y0 = res.x0;
+  for (const Pipe& p : L.pipes) {
+    const PipeGeo g = pipe_geo(w, p);
+    res.x0 = std::min(res.x0, g.axis - 0.5 * p.diameter);
+    res.x1 = std::max(res.x1, g.axis + 0.5 * p.diameter);
+    res.y0 = std::min(res.y0, g.tip);
+  }
+  for (std::size_t b = 0; b < w.n_bodies(); ++b) {
+    if (w.bkind[b] != BodyKind::Dynamic || w.belemn[b] == 0) continue;
+    bool far = true;
+    for (int k = w.belem0[b]; far && k < w.belem0[b] + w.belemn[b]; ++k) {
+      // The element's centre from its body's pose (the elements' own copy may not be synced yet).
+      const double x = w.bx[b] + w.bc[b] * w.elx[k] - w.bs[b] * w.ely[k];
+      const double y = w.by[b] + w.bs[b] * w.elx[k] + w.bc[b] * w.ely[k];
+      const double dx = std::max({res.x0 - x, 0.0, x - res.x1});
+      const double dy = std::max(res.y0 - y, 0.0);
+      far = std::hypot(dx, dy) - w.el[k].r > distance;
+    }
+    if (!far) continue;
+    w.bkind[b] = BodyKind::Fixed;
+    w.binvm[b] = 0;
+    w.binvI[b] = 0;
+    w.bvx[b] = 0;
+    w.bvy[b] = 0;
+    w.bw[b] = 0;
+    for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
+      w.el[k].driven = 1;
+      w.el[k].vx = 0;
+      w.el[k].vy = 0;
+      w.el[k].w = 0;
+    }
+    ++res.frozen;
+  }
+  w.list_valid = false;
+  w.forces_valid = false;
+  return res;
+}
+
 // ---- frozen plug --------------------------------------------------------------------------------
 
 FreezeResult freeze_plug(World& w, const PileLayout& L, double height) {

@@ -153,6 +153,22 @@ nlohmann::json layout_to_json(const PileLayout& layout);
 PileLayout layout_from_json(const nlohmann::json& j, const World& w, const std::string& file,
                             const std::string& where = "/pilebed/stage/meta: piles");
 
+// ---- far field ----------------------------------------------------------------------------------
+
+// What freeze_far_field froze: how many bodies, and the box they are measured from.
+struct FarFieldResult {
+  int frozen = 0;
+  double x0 = 0, x1 = 0, y0 = 0;  // the row's box: outer faces of the outermost pipes, from the lowest tip up
+};
+
+// Freezes the far field (numerics.freeze_far_field, cure and load): every free soil body whose elements
+// all lie farther than `distance` from the pile row's box (x between the outer faces of the outermost
+// pipes, y from the lowest tip up) becomes a fixed body, as a boundary circle is: no velocity, never
+// integrated, and the engine computes no contact between two such bodies (their elements are driven).
+// Contacts with the free soil stay and act as on a boundary. Bodies already fixed or driven are left.
+// distance > 0; the contact list is invalidated. Off (not called) when the scene's distance is 0.
+FarFieldResult freeze_far_field(World& w, const PileLayout& layout, double distance);
+
 // ---- frozen plug --------------------------------------------------------------------------------
 
 struct FreezeResult {

@@ -184,10 +184,11 @@ void read_load(const Reader& r, LoadSpec& out) {
 
 void read_numerics(const Reader& r, NumericsSpec& out) {
   const json& c = r.section("numerics");
-  r.only(c, "numerics", {"max_overlap_ratio", "allow_unstable_dt", "resort_every"});
+  r.only(c, "numerics", {"max_overlap_ratio", "allow_unstable_dt", "resort_every", "freeze_far_field"});
   r.field(c, "numerics", "max_overlap_ratio", out.max_overlap_ratio);
   r.field(c, "numerics", "allow_unstable_dt", out.allow_unstable_dt);
   r.field(c, "numerics", "resort_every", out.resort_every);
+  r.field(c, "numerics", "freeze_far_field", out.freeze_far_field);
 }
 
 // Ranges: one message per bad field (the first in this order).
@@ -221,6 +222,9 @@ void check_ranges(const std::string& file, const Scene& s) {
   if (!(s.numerics.max_overlap_ratio > 0 && s.numerics.max_overlap_ratio <= 2))
     throw InputError(file, "numerics.max_overlap_ratio", "a number in (0, 2] (an overlap of the smaller radius)",
                      std::to_string(s.numerics.max_overlap_ratio));
+  if (!(s.numerics.freeze_far_field >= 0))
+    throw InputError(file, "numerics.freeze_far_field", "a distance >= 0 m from the pile row (0: off)",
+                     std::to_string(s.numerics.freeze_far_field));
   if (s.numerics.resort_every < 0)
     throw InputError(file, "numerics.resort_every", "an integer >= 0 (neighbour rebuilds between re-sorts; 0: never)",
                      std::to_string(s.numerics.resort_every));
@@ -349,7 +353,8 @@ json to_json(const Scene& s) {
                 {"record_every", s.load.record_every}}},
       {"numerics", {{"max_overlap_ratio", s.numerics.max_overlap_ratio},
                     {"allow_unstable_dt", s.numerics.allow_unstable_dt},
-                    {"resort_every", s.numerics.resort_every}}},
+                    {"resort_every", s.numerics.resort_every},
+                    {"freeze_far_field", s.numerics.freeze_far_field}}},
   };
 }
 

@@ -94,6 +94,7 @@ struct NumericsSpec {
   double max_overlap_ratio = 0.5;  // overlap / smaller radius that stops a run (SimParams::max_overlap_ratio)
   bool allow_unstable_dt = false;  // accept dt above dt_safety x the critical step (stability studies)
   int resort_every = 50;           // re-sort bodies spatially every N neighbour rebuilds (0: never); speed only
+  double freeze_far_field = 0;     // m: cure and load freeze the soil beyond this distance from the row (0: off)
 };
 
 struct Scene {

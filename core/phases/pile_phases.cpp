@@ -300,7 +300,28 @@ std::vector<PileForces> end_install(World& w, const PileLayout& L, StageState& s
   return f;
 }
 
-Phase begin_cure(World& w, const PileLayout& L, StageState& st, const CureSpec& spec) {
+namespace {
+// The far field frozen for this stage (a body frozen by an earlier stage stays frozen: counted there).
+void far_field(World& w, const PileLayout& L, StageState& st, const char* stage, double distance) {
+  if (!(distance > 0)) return;
+  const FarFieldResult r = freeze_far_field(w, L, distance);
+  st.meta["far_field"][stage] = {{"distance", distance}, {"frozen", r.frozen}, {"box", {r.x0, r.x1, r.y0}}};
+}
+}  // namespace
+
+int far_field_frozen(const StageState& st, const std::string& stage) {
+  if (!st.meta.contains("far_field") || !st.meta["far_field"].contains(stage)) return 0;
+  return st.meta["far_field"][stage]["frozen"].get<int>();
+}
+
+std::string far_field_note(const StageState& st, const std::string& stage) {
+  if (!st.meta.contains("far_field") || !st.meta["far_field"].contains(stage)) return "";
+  const json& f = st.meta["far_field"][stage];
+  return "far field: " + std::to_string(f["frozen"].get<int>()) + " soil bodies farther than " +
+         num(f["distance"].get<double>()) + " m from the pile row frozen (numerics.freeze_far_field)";
+}
+
+Phase begin_cure(World& w, const PileLayout& L, StageState& st, const CureSpec& spec, double freeze_far_field) {
   w.params.dt = spec.dt;
   if (spec.plug == "frozen") {
     const FreezeResult fr = freeze_plug(w, L, spec.plug_height);
@@ -312,6 +333,7 @@ Phase begin_cure(World& w, const PileLayout& L, StageState& st, const CureSpec& 
   } else {
     throw InputError("scene", "cure.plug", "\"open\" or \"frozen\"", spec.plug);
   }
+  far_field(w, L, st, "cure", freeze_far_field);
   set_pile_velocity(w, L, 0.0, 0.0);
   prepare(w);
   reset_ledger(w);
@@ -375,10 +397,11 @@ CureSummary end_cure(const World& w, const PileLayout& L, StageState& st) {
   return s;
 }
 
-Phase begin_load(World& w, const PileLayout& L, StageState& st, const LoadSpec& spec) {
+Phase begin_load(World& w, const PileLayout& L, StageState& st, const LoadSpec& spec, double freeze_far_field) {
   w.params.dt = spec.dt;
   const std::int64_t n = steps_for(spec.settlement, spec.rate * spec.dt);
   const double v = spec.settlement / (static_cast<double>(n) * spec.dt);
+  far_field(w, L, st, "load", freeze_far_field);
   set_pile_velocity(w, L, 0.0, -v);
   prepare(w);
   reset_ledger(w);

@@ -65,7 +65,12 @@ std::vector<PileForces> end_install(World& w, const PileLayout& layout, StageSta
 
 // Curing: with spec.plug == "frozen" the plug is frozen first (freeze_plug, meta["plug"]); then the piles
 // are held at rest for spec.time, recording every record_every seconds ("time" since the hold began).
-Phase begin_cure(World& w, const PileLayout& layout, StageState& st, const CureSpec& spec);
+// freeze_far_field > 0: the far field frozen first (freeze_far_field(), st.meta["far_field"][stage]).
+// The bodies a stage froze (0: none, or off), and the log line that says so ("" when off).
+int far_field_frozen(const StageState& st, const std::string& stage);
+std::string far_field_note(const StageState& st, const std::string& stage);
+Phase begin_cure(World& w, const PileLayout& layout, StageState& st, const CureSpec& spec,
+                 double freeze_far_field = 0);
 
 struct CureSummary {
   std::vector<PileForces> final;  // per pipe, layout order
@@ -88,7 +93,8 @@ CureSummary end_cure(const World& w, const PileLayout& layout, StageState& st);
 // "snap_x2", "snap_y2": element centre to partner centre or wall contact point; "snap_f": |F|, N/m;
 // "snap_fn": normal force; window in meta["load"]["snapshot"]). Body positions at the start are stored
 // by stable id ("disp_x0", "disp_y0"); end_load adds the displacement ("disp_dx", "disp_dy").
-Phase begin_load(World& w, const PileLayout& layout, StageState& st, const LoadSpec& spec);
+Phase begin_load(World& w, const PileLayout& layout, StageState& st, const LoadSpec& spec,
+                 double freeze_far_field = 0);
 
 struct LoadPoint {
   std::size_t record = 0;
