@@ -415,6 +415,27 @@ void prepare(World& w) {
 
 namespace {
 
+// The energy guard's message. The balance is global, so the body it names is the one carrying the most
+// kinetic energy (translation and rotation; the lowest stable id among equals), where an unstable step
+// shows first. Runs only on the way out: a run that passes the guard computes none of this.
+[[noreturn]] void report_energy_blowup(const World& w) {
+  const Ledger& L = w.ledger;
+  long long worst = -1;
+  double e_worst = 0;
+  for (std::size_t id = 0; id < w.body_slot.size(); ++id) {
+    const int b = w.body_slot[id];
+    if (w.bkind[b] != BodyKind::Dynamic) continue;
+    const double e = 0.5 * w.bm[b] * (w.bvx[b] * w.bvx[b] + w.bvy[b] * w.bvy[b]) + 0.5 * w.bI[b] * w.bw[b] * w.bw[b];
+    if (worst < 0 || e > e_worst) { e_worst = e; worst = static_cast<long long>(id); }
+  }
+  throw SimulationError(w.step, worst,
+                        "energy balance blew up: error " + fmt_g(L.err_abs) + " J = " + fmt_g(L.err_rel) +
+                            " of the energy turnover (limit " + fmt_g(w.params.max_energy_err) +
+                            "); the step is unstable or too coarse for its contacts (velocity Verlet's energy "
+                            "readings swing by (ω dt)²/4 / (1 − (ω dt)²/4) of a mode's energy); the body named "
+                            "carries the most kinetic energy, " + fmt_g(e_worst) + " J of " + fmt_g(L.e_kin) + " J");
+}
+
 // Step-boundary checks: NaN/Inf and the energy balance.
 void guards(World& w) {
   check_finite(w);
@@ -422,11 +443,7 @@ void guards(World& w) {
   const Ledger& L = w.ledger;
   const double scale = std::max(std::fabs(L.w_bnd), std::fabs(L.e_pot - L.e_pot0) + std::fabs(L.e_kin - L.e_kin0) +
                                                         std::fabs(L.e_strain - L.e_strain0) + L.d_visc + L.d_fric);
-  if (scale > w.params.energy_err_floor && L.err_rel > w.params.max_energy_err)
-    throw SimulationError(w.step, -1,
-                          "energy balance blew up: error " + fmt_g(L.err_abs) + " J = " + fmt_g(L.err_rel) +
-                              " of the energy turnover (limit " + fmt_g(w.params.max_energy_err) +
-                              "); the step is unstable");
+  if (scale > w.params.energy_err_floor && L.err_rel > w.params.max_energy_err) report_energy_blowup(w);
 }
 
 bool guard_step(const World& w, std::int64_t step) { return step % std::max(1, w.params.guard_every) == 0; }
