@@ -118,7 +118,7 @@ TEST(ExtremeTimeStep, CriticalStepIsTheClosedFormAndTheLimitIsASafetyFractionOfI
   // The scene key numerics.allow_unstable_dt is what lifts it.
   const Scene sc = scene_from_json(nlohmann::json{{"numerics", {{"allow_unstable_dt", true}}}}, "extremes.json");
   World u = column(1.1);
-  apply_numerics(u.params, sc.numerics);
+  apply_numerics(u.params, sc);
   EXPECT_TRUE(u.params.allow_unstable_dt);
   EXPECT_NO_THROW(prepare(u));
 }
