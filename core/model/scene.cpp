@@ -3,6 +3,8 @@
 
 #include <fstream>
 #include <sstream>
+#include <variant>
+#include <vector>
 
 #include "core/base/digest.hpp"
 #include "core/base/error.hpp"
@@ -36,7 +38,7 @@ struct Reader {
       throw InputError(file, where, "a value of the right type", v.dump());
     }
   }
-  void only(const json& sec, const std::string& secname, std::initializer_list<const char*> keys) const {
+  void only(const json& sec, const std::string& secname, const std::vector<const char*>& keys) const {
     if (!sec.is_object()) throw InputError(file, secname.empty() ? "scene" : secname, "an object", sec.dump());
     for (auto it = sec.begin(); it != sec.end(); ++it) {
       bool ok = false;
@@ -105,90 +107,91 @@ void read_top(const Reader& r, const json& j, const std::string& file, Scene& s)
   }
 }
 
-void read_chamber(const Reader& r, ChamberSpec& out) {
-  const json& c = r.section("chamber");
-  r.only(c, "chamber", {"width", "bearing_thickness", "surface_thickness", "boundary_radius", "wall_height"});
-  r.field(c, "chamber", "width", out.width);
-  r.field(c, "chamber", "bearing_thickness", out.bearing_thickness);
-  r.field(c, "chamber", "surface_thickness", out.surface_thickness);
-  r.field(c, "chamber", "boundary_radius", out.boundary_radius);
-  r.field(c, "chamber", "wall_height", out.wall_height);
+// Each section's fields, declared once: the reader (its known keys, in this order in the messages) and
+// the canonical JSON both walk these tables. A new scene key is one line here (and its range check
+// below, and its row in results_schema/scene.md).
+template <class S>
+struct Field {
+  const char* key;
+  std::variant<double S::*, int S::*, bool S::*, std::string S::*> member;
+};
+
+const std::vector<Field<ChamberSpec>> kChamber = {
+    {"width", &ChamberSpec::width},
+    {"bearing_thickness", &ChamberSpec::bearing_thickness},
+    {"surface_thickness", &ChamberSpec::surface_thickness},
+    {"boundary_radius", &ChamberSpec::boundary_radius},
+    {"wall_height", &ChamberSpec::wall_height},
+};
+const std::vector<Field<ParticleSpec>> kParticles = {
+    {"size_min", &ParticleSpec::size_min},
+    {"size_max", &ParticleSpec::size_max},
+    {"mass_convention", &ParticleSpec::mass_convention},
+};
+const std::vector<Field<DepositSpec>> kDeposit = {
+    {"dt", &DepositSpec::dt},
+    {"lift_thickness", &DepositSpec::lift_thickness},
+    {"settle_damping_ratio", &DepositSpec::settle_damping_ratio},
+    {"max_unbalanced", &DepositSpec::max_unbalanced},
+    {"max_mean_speed", &DepositSpec::max_mean_speed},
+    {"max_time_per_lift", &DepositSpec::max_time_per_lift},
+    {"final_settle_time", &DepositSpec::final_settle_time},
+};
+const std::vector<Field<PileSpec>> kPile = {
+    {"layout", &PileSpec::layout},
+    {"diameter", &PileSpec::diameter},
+    {"wall_thickness", &PileSpec::wall_thickness},
+    {"length", &PileSpec::length},
+    {"gap", &PileSpec::gap},
+    {"joints", &PileSpec::joints},
+    {"joint_diameter", &PileSpec::joint_diameter},
+    {"joint_thickness", &PileSpec::joint_thickness},
+    {"install_depth", &PileSpec::install_depth},
+    {"install_speed", &PileSpec::install_speed},
+    {"dt", &PileSpec::dt},
+    {"record_every", &PileSpec::record_every},
+    {"wall_model", &PileSpec::wall_model},
+    {"element_radius", &PileSpec::element_radius},
+    {"element_pitch", &PileSpec::element_pitch},
+    {"tip_elements", &PileSpec::tip_elements},
+    {"joint_element_radius", &PileSpec::joint_element_radius},
+    {"ring_margin", &PileSpec::ring_margin},
+    {"ring_window", &PileSpec::ring_window},
+};
+const std::vector<Field<CureSpec>> kCure = {
+    {"time", &CureSpec::time},
+    {"dt", &CureSpec::dt},
+    {"plug", &CureSpec::plug},
+    {"plug_height", &CureSpec::plug_height},
+    {"record_every", &CureSpec::record_every},
+};
+const std::vector<Field<LoadSpec>> kLoad = {
+    {"settlement", &LoadSpec::settlement},
+    {"rate", &LoadSpec::rate},
+    {"dt", &LoadSpec::dt},
+    {"record_every", &LoadSpec::record_every},
+};
+const std::vector<Field<NumericsSpec>> kNumerics = {
+    {"max_overlap_ratio", &NumericsSpec::max_overlap_ratio},
+    {"allow_unstable_dt", &NumericsSpec::allow_unstable_dt},
+    {"resort_every", &NumericsSpec::resort_every},
+    {"freeze_far_field", &NumericsSpec::freeze_far_field},
+};
+
+template <class S>
+void read_section(const Reader& r, const char* name, const std::vector<Field<S>>& fields, S& out) {
+  const json& c = r.section(name);
+  std::vector<const char*> keys;
+  for (const Field<S>& f : fields) keys.push_back(f.key);
+  r.only(c, name, keys);
+  for (const Field<S>& f : fields) std::visit([&](auto m) { r.field(c, name, f.key, out.*m); }, f.member);
 }
 
-void read_particles(const Reader& r, ParticleSpec& out) {
-  const json& c = r.section("particles");
-  r.only(c, "particles", {"size_min", "size_max", "mass_convention"});
-  r.field(c, "particles", "size_min", out.size_min);
-  r.field(c, "particles", "size_max", out.size_max);
-  r.field(c, "particles", "mass_convention", out.mass_convention);
-}
-
-void read_deposit(const Reader& r, DepositSpec& out) {
-  const json& c = r.section("deposit");
-  r.only(c, "deposit", {"dt", "lift_thickness", "settle_damping_ratio", "max_unbalanced", "max_mean_speed",
-                        "max_time_per_lift", "final_settle_time"});
-  r.field(c, "deposit", "dt", out.dt);
-  r.field(c, "deposit", "lift_thickness", out.lift_thickness);
-  r.field(c, "deposit", "settle_damping_ratio", out.settle_damping_ratio);
-  r.field(c, "deposit", "max_unbalanced", out.max_unbalanced);
-  r.field(c, "deposit", "max_mean_speed", out.max_mean_speed);
-  r.field(c, "deposit", "max_time_per_lift", out.max_time_per_lift);
-  r.field(c, "deposit", "final_settle_time", out.final_settle_time);
-}
-
-void read_pile(const Reader& r, PileSpec& out) {
-  const json& c = r.section("pile");
-  r.only(c, "pile", {"layout", "diameter", "wall_thickness", "length", "gap", "joints", "joint_diameter",
-                     "joint_thickness", "install_depth", "install_speed", "dt", "record_every", "wall_model",
-                     "element_radius", "element_pitch", "tip_elements", "joint_element_radius", "ring_margin",
-                     "ring_window"});
-  r.field(c, "pile", "layout", out.layout);
-  r.field(c, "pile", "diameter", out.diameter);
-  r.field(c, "pile", "wall_thickness", out.wall_thickness);
-  r.field(c, "pile", "length", out.length);
-  r.field(c, "pile", "gap", out.gap);
-  r.field(c, "pile", "joints", out.joints);
-  r.field(c, "pile", "joint_diameter", out.joint_diameter);
-  r.field(c, "pile", "joint_thickness", out.joint_thickness);
-  r.field(c, "pile", "install_depth", out.install_depth);
-  r.field(c, "pile", "install_speed", out.install_speed);
-  r.field(c, "pile", "dt", out.dt);
-  r.field(c, "pile", "record_every", out.record_every);
-  r.field(c, "pile", "wall_model", out.wall_model);
-  r.field(c, "pile", "element_radius", out.element_radius);
-  r.field(c, "pile", "element_pitch", out.element_pitch);
-  r.field(c, "pile", "tip_elements", out.tip_elements);
-  r.field(c, "pile", "joint_element_radius", out.joint_element_radius);
-  r.field(c, "pile", "ring_margin", out.ring_margin);
-  r.field(c, "pile", "ring_window", out.ring_window);
-}
-
-void read_cure(const Reader& r, CureSpec& out) {
-  const json& c = r.section("cure");
-  r.only(c, "cure", {"time", "dt", "plug", "plug_height", "record_every"});
-  r.field(c, "cure", "time", out.time);
-  r.field(c, "cure", "dt", out.dt);
-  r.field(c, "cure", "plug", out.plug);
-  r.field(c, "cure", "plug_height", out.plug_height);
-  r.field(c, "cure", "record_every", out.record_every);
-}
-
-void read_load(const Reader& r, LoadSpec& out) {
-  const json& c = r.section("load");
-  r.only(c, "load", {"settlement", "rate", "dt", "record_every"});
-  r.field(c, "load", "settlement", out.settlement);
-  r.field(c, "load", "rate", out.rate);
-  r.field(c, "load", "dt", out.dt);
-  r.field(c, "load", "record_every", out.record_every);
-}
-
-void read_numerics(const Reader& r, NumericsSpec& out) {
-  const json& c = r.section("numerics");
-  r.only(c, "numerics", {"max_overlap_ratio", "allow_unstable_dt", "resort_every", "freeze_far_field"});
-  r.field(c, "numerics", "max_overlap_ratio", out.max_overlap_ratio);
-  r.field(c, "numerics", "allow_unstable_dt", out.allow_unstable_dt);
-  r.field(c, "numerics", "resort_every", out.resort_every);
-  r.field(c, "numerics", "freeze_far_field", out.freeze_far_field);
+template <class S>
+json write_section(const std::vector<Field<S>>& fields, const S& in) {
+  json j = json::object();
+  for (const Field<S>& f : fields) std::visit([&](auto m) { j[f.key] = in.*m; }, f.member);
+  return j;
 }
 
 // Ranges: one message per bad field (the first in this order).
@@ -257,13 +260,13 @@ Scene read_scene(const json& j0, const std::string& file, const std::vector<std:
   s.source = file;
   Reader r{file, j};
   read_top(r, j, file, s);
-  read_chamber(r, s.chamber);
-  read_particles(r, s.particles);
-  read_deposit(r, s.deposit);
-  read_pile(r, s.pile);
-  read_cure(r, s.cure);
-  read_load(r, s.load);
-  read_numerics(r, s.numerics);
+  read_section(r, "chamber", kChamber, s.chamber);
+  read_section(r, "particles", kParticles, s.particles);
+  read_section(r, "deposit", kDeposit, s.deposit);
+  read_section(r, "pile", kPile, s.pile);
+  read_section(r, "cure", kCure, s.cure);
+  read_section(r, "load", kLoad, s.load);
+  read_section(r, "numerics", kNumerics, s.numerics);
   check_ranges(file, s);
 
   s.canonical = to_json(s);
@@ -330,31 +333,13 @@ json to_json(const Scene& s) {
       {"gravity", s.gravity},
       {"skin", s.skin},
       {"materials", s.materials},
-      {"chamber", {{"width", s.chamber.width}, {"bearing_thickness", s.chamber.bearing_thickness},
-                   {"surface_thickness", s.chamber.surface_thickness}, {"boundary_radius", s.chamber.boundary_radius},
-                   {"wall_height", s.chamber.wall_height}}},
-      {"particles", {{"size_min", s.particles.size_min}, {"size_max", s.particles.size_max},
-                     {"mass_convention", s.particles.mass_convention}}},
-      {"deposit", {{"dt", s.deposit.dt}, {"lift_thickness", s.deposit.lift_thickness},
-                   {"settle_damping_ratio", s.deposit.settle_damping_ratio}, {"max_unbalanced", s.deposit.max_unbalanced},
-                   {"max_mean_speed", s.deposit.max_mean_speed}, {"max_time_per_lift", s.deposit.max_time_per_lift},
-                   {"final_settle_time", s.deposit.final_settle_time}}},
-      {"pile", {{"layout", s.pile.layout}, {"diameter", s.pile.diameter}, {"wall_thickness", s.pile.wall_thickness},
-                {"length", s.pile.length}, {"gap", s.pile.gap}, {"joints", s.pile.joints},
-                {"joint_diameter", s.pile.joint_diameter}, {"joint_thickness", s.pile.joint_thickness},
-                {"install_depth", s.pile.install_depth}, {"install_speed", s.pile.install_speed}, {"dt", s.pile.dt},
-                {"record_every", s.pile.record_every}, {"wall_model", s.pile.wall_model},
-                {"element_radius", s.pile.element_radius}, {"element_pitch", s.pile.element_pitch},
-                {"tip_elements", s.pile.tip_elements}, {"joint_element_radius", s.pile.joint_element_radius},
-                {"ring_margin", s.pile.ring_margin}, {"ring_window", s.pile.ring_window}}},
-      {"cure", {{"time", s.cure.time}, {"dt", s.cure.dt}, {"plug", s.cure.plug}, {"plug_height", s.cure.plug_height},
-                {"record_every", s.cure.record_every}}},
-      {"load", {{"settlement", s.load.settlement}, {"rate", s.load.rate}, {"dt", s.load.dt},
-                {"record_every", s.load.record_every}}},
-      {"numerics", {{"max_overlap_ratio", s.numerics.max_overlap_ratio},
-                    {"allow_unstable_dt", s.numerics.allow_unstable_dt},
-                    {"resort_every", s.numerics.resort_every},
-                    {"freeze_far_field", s.numerics.freeze_far_field}}},
+      {"chamber", write_section(kChamber, s.chamber)},
+      {"particles", write_section(kParticles, s.particles)},
+      {"deposit", write_section(kDeposit, s.deposit)},
+      {"pile", write_section(kPile, s.pile)},
+      {"cure", write_section(kCure, s.cure)},
+      {"load", write_section(kLoad, s.load)},
+      {"numerics", write_section(kNumerics, s.numerics)},
   };
 }
 
