@@ -1418,8 +1418,11 @@ TEST(FarField, FreezesExactlyTheBodiesBeyondTheDistance) {
   EXPECT_FALSE(w.list_valid);
   prepare(w);
   EXPECT_FALSE(touching_pair(side_far, touching));  // two frozen bodies: no contact computed
-  // A larger distance freezes none of the rest; a distance must be positive.
+  // A larger distance freezes none of the rest and leaves the world as it was (its forces still valid:
+  // recomputed, they would change the bits); a distance must be positive.
+  ASSERT_TRUE(w.list_valid && w.forces_valid);
   EXPECT_EQ(freeze_far_field(w, o.L, 1.0).frozen, 0);
+  EXPECT_TRUE(w.list_valid && w.forces_valid);
   EXPECT_THROW(freeze_far_field(w, o.L, 0.0), Error);
 }
 

@@ -218,6 +218,14 @@ TEST(WorkflowStudies, TinyScaleEveryKnob) {
   EXPECT_EQ(number(ff, 0, "frozen"), 0.0);
   for (std::size_t i = 2; i < 5; ++i) EXPECT_LE(number(ff, i, "frozen"), number(ff, i - 1, "frozen")) << i;
   EXPECT_GT(number(ff, 1, "frozen"), number(ff, 3, "frozen"));
+  // Where a distance freezes nothing (8 D: beyond the tiny chamber), the answer is the reference's to the
+  // bit: the freeze costs nothing it does not save.
+  const Table ff8 = ix.query("SELECT v.dR_t_vs_reference, m.value AS frozen FROM study_variants v JOIN study_runs s ON"
+                             " s.study = v.study AND s.variant = v.variant JOIN metrics m ON m.run_id = s.run_id AND"
+                             " m.name = 'far_field_frozen' WHERE v.study = 'far_field' AND v.value = 8");
+  ASSERT_EQ(ff8.rows.size(), 2u);  // its cure and its load
+  EXPECT_EQ(number(ff8, 0, "frozen") + number(ff8, 1, "frozen"), 0.0);
+  EXPECT_EQ(number(ff8, 0, "dR_t_vs_reference"), 0.0);
 
   // The dt study spans 0.05 to 1 of the largest step the guard accepts, and the largest runs.
   const Table dt = ix.query("SELECT value, steps, failed_runs FROM study_variants WHERE study = 'dt' ORDER BY value");

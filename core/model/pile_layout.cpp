@@ -526,8 +526,12 @@ FarFieldResult freeze_far_field(World& w, const PileLayout& L, double distance) 
     }
     ++res.frozen;
   }
-  w.list_valid = false;
-  w.forces_valid = false;
+  // Nothing frozen, nothing touched: the forces of the state as read stay valid (recomputing them would
+  // give other bits, the damping then seeing full-step velocities).
+  if (res.frozen > 0) {
+    w.list_valid = false;
+    w.forces_valid = false;
+  }
   return res;
 }
 

@@ -166,7 +166,8 @@ struct FarFieldResult {
 // pipes, y from the lowest tip up) becomes a fixed body, as a boundary circle is: no velocity, never
 // integrated, and the engine computes no contact between two such bodies (their elements are driven).
 // Contacts with the free soil stay and act as on a boundary. Bodies already fixed or driven are left.
-// distance > 0; the contact list is invalidated. Off (not called) when the scene's distance is 0.
+// distance > 0; the contact list and forces are invalidated when anything was frozen (a distance that
+// freezes nothing leaves the world's bits as they were). Off (not called) when the scene's distance is 0.
 FarFieldResult freeze_far_field(World& w, const PileLayout& layout, double distance);
 
 // ---- frozen plug --------------------------------------------------------------------------------
