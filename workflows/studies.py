@@ -327,10 +327,15 @@ def report(a, R, table, timing):
         if best:
             line = (f"Cheapest setting that meets the criteria: **{best['variant']}** ({num(best['wall_time_s']):.1f} s, "
                     f"ΔR_t {num(best['dR_t_vs_reference']):+.2%} against the reference).")
-            if floor_rt is not None and n != "replicate" and not speed_only and abs(num(best["dR_t_vs_reference"])) < floor_rt:
+            if best["reference"] == "1":
+                line = (f"Only the reference (**{best['variant']}**, {num(best['wall_time_s']):.1f} s) meets the "
+                        "criteria on this bed.")
+            elif floor_rt is not None and not speed_only and abs(num(best["dR_t_vs_reference"])) < floor_rt:
                 line += f" Its change is within this bed's replicate spread ({floor_rt:.1%})."
         else:
             line = "No setting meets the criteria on this bed: the reference is the only safe choice measured."
+        if n == "replicate":
+            line = f"The resolution of this bed: R_t within {floor_rt:.1%} between replicates." if floor_rt is not None else "–"
         out += ["", line, ""]
         rec.append((n, best, line))
         # The trade at a glance: |ΔR_t| against wall time, log axes; the reference as a vertical line.
