@@ -65,7 +65,7 @@ report: $(R)/report.md
 UNSTAMPED = $(subst --threads $(THREADS_ARG),,$(subst --checkpoint-every-s $(CKPT_S),,$(1)))
 define stamp
 @workflows/tools/threads.sh $(THREADS) >/dev/null
-@mkdir -p $(@D)
+@mkdir -p $(@D) $(dir $(INDEX))
 @{ printf '%s\n' '$(call UNSTAMPED,$(1))'; sha256sum $(SCENE) $(2) | cut -c1-64; } > $@.tmp
 @if cmp -s $@.tmp $@; then rm -f $@.tmp; else mv -f $@.tmp $@; rm -f $(@D)/$(basename $(@F)).partial.h5 $(@D)/$(basename $(@F)).*.partial.h5; fi
 endef
