@@ -159,11 +159,10 @@ def metric(index, stage, case, name, build):
            f" WHERE r.stage = '{stage}' AND r.status = 'ok' AND m.name = '{name}'"
            + (f" AND c.name = '{case}'" if case else "") +
            " AND r.run_id NOT IN (SELECT run_id FROM study_runs) ORDER BY r.run_id DESC LIMIT 1")
-    out = subprocess.run([f"{build}/pilebed-query", "--index", index, "--format", "csv", "sql", sql],
-                         capture_output=True, text=True, check=True).stdout.splitlines()
-    if len(out) < 2:
+    rows = query(build, index, "sql", sql)
+    if not rows:
         sys.exit(f"studies: {index}: no metric {name} of a base {stage} run (run the base case with this build)")
-    return float(out[1])
+    return float(rows[0]["value"])
 
 
 def base_scene(index, case, build):
@@ -185,13 +184,18 @@ def base_scene(index, case, build):
     return scene
 
 
+def studies_of_base(R, case, build):
+    """The study table for the base case this index holds: its scene and its stages' largest steps."""
+    scene = base_scene(R.index, case, build)
+    limits = {s: metric(R.index, s, case, "dt_limit", build) for s in ["install", "cure", "load"]}
+    return study_table(scene, limits)
+
+
 def run_studies(a):
     R = Runner(a)
     cases = a.cases
     R.base([f"{R.r}/{c}/loaded.h5" for c in cases])
-    scene = base_scene(R.index, cases[0], a.build)
-    limits = {s: metric(R.index, s, cases[0], "dt_limit", a.build) for s in ["install", "cure", "load"]}
-    table = study_table(scene, limits)
+    table = studies_of_base(R, cases[0], a.build)
     names = a.studies or list(table)
     for n in names:
         if n not in table:
@@ -393,10 +397,7 @@ def main():
         ap.error("--cases: single_open first (the ratios' denominator)")
     if a.report_only:
         R = Runner(a)
-        cases = a.cases
-        scene = base_scene(R.index, cases[0], a.build)
-        limits = {s: metric(R.index, s, cases[0], "dt_limit", a.build) for s in ["install", "cure", "load"]}
-        table = study_table(scene, limits)
+        table = studies_of_base(R, a.cases[0], a.build)
         tp = f"{R.dir}/timing.json"
         timing = json.load(open(tp)) if os.path.exists(tp) else {}
     else:

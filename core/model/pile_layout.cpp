@@ -486,6 +486,24 @@ PileLayout layout_from_json(const json& j, const World& w, const std::string& fi
   return L;
 }
 
+namespace {
+// A soil body taken out of the integration (the frozen plug, the frozen far field): `kind`, moving at
+// (vx, vy) without spin, its elements driven (the engine lists no contact between two driven elements;
+// the elements' velocities follow at the next sync).
+void drive_body(World& w, int b, BodyKind kind, double vx, double vy) {
+  w.bkind[b] = kind;
+  w.binvm[b] = 0;
+  w.binvI[b] = 0;
+  w.bvx[b] = vx;
+  w.bvy[b] = vy;
+  w.bw[b] = 0;
+  for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
+    w.el[k].driven = 1;
+    w.el[k].w = 0;
+  }
+}
+}  // namespace
+
 // ---- far field ----------------------------------------------------------------------------------
 
 FarFieldResult freeze_far_field(World& w, const PileLayout& L, double distance) {
@@ -512,18 +530,7 @@ FarFieldResult freeze_far_field(World& w, const PileLayout& L, double distance) 
       far = std::hypot(dx, dy) - w.el[k].r > distance;
     }
     if (!far) continue;
-    w.bkind[b] = BodyKind::Fixed;
-    w.binvm[b] = 0;
-    w.binvI[b] = 0;
-    w.bvx[b] = 0;
-    w.bvy[b] = 0;
-    w.bw[b] = 0;
-    for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
-      w.el[k].driven = 1;
-      w.el[k].vx = 0;
-      w.el[k].vy = 0;
-      w.el[k].w = 0;
-    }
+    drive_body(w, static_cast<int>(b), BodyKind::Fixed, 0.0, 0.0);
     ++res.frozen;
   }
   // Nothing frozen, nothing touched: the forces of the state as read stay valid (recomputing them would
@@ -554,17 +561,8 @@ FreezeResult freeze_plug(World& w, const PileLayout& L, double height) {
     for (std::size_t i = 0; i < np; ++i) {
       if (!inside_pipe(geo[i], w.bx[b], w.by[b], ymax[i])) continue;
       const int ps = geo[i].slot;
-      w.bkind[b] = BodyKind::Kinematic;
-      w.binvm[b] = 0;
-      w.binvI[b] = 0;
-      w.bvx[b] = w.bvx[ps];
-      w.bvy[b] = w.bvy[ps];
-      w.bw[b] = 0;
+      drive_body(w, b, BodyKind::Kinematic, w.bvx[ps], w.bvy[ps]);
       w.bpile[b] = L.pipes[i].pile;
-      for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
-        w.el[k].driven = 1;
-        w.el[k].w = 0;
-      }
       res.bodies[i].push_back(static_cast<int>(id));
       ++res.total;
       break;
