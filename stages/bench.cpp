@@ -12,10 +12,12 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <numeric>
 #include <regex>
 
 #include "core/engine/bench_bed.hpp"
 #include "core/engine/engine.hpp"
+#include "core/base/digest.hpp"
 #include "core/base/error.hpp"
 #include "pilebed/version.hpp"
 
@@ -23,19 +25,49 @@ using namespace pilebed;
 
 namespace {
 
-double run_once(const std::string& bed, const BenchBedOptions& opt, long steps, int threads, long* rebuilds,
-                std::size_t* elements, std::size_t* bodies, std::size_t* contacts) {
+struct Run {
+  double seconds = 0;
+  long rebuilds = 0;
+  std::size_t elements = 0, bodies = 0, contacts = 0;
+  StepTimes times;     // where the wall time went, by phase
+  std::string state;   // digest of the final state: the same bits on every thread count, run after run
+};
+
+// The world's state in stable-id and key order (slots and threads must not show): every body's pose,
+// velocity and gathered force, every contact's history, books and force.
+std::string state_digest(const World& w) {
+  Digester d;
+  for (std::size_t id = 0; id < w.body_slot.size(); ++id) {
+    const int b = w.body_slot[id];
+    const double v[] = {w.bx[b], w.by[b], w.bth[b], w.bc[b], w.bs[b], w.bvx[b], w.bvy[b], w.bw[b], w.bfx[b], w.bfy[b], w.btq[b]};
+    d.add(v, sizeof v);
+  }
+  for (const std::int32_t k : w.corder) {
+    const Contact& c = w.contacts[k];
+    const ContactForce& f = w.cforce[k];
+    const double v[] = {c.fs, c.d_visc, c.d_fric, c.w_bnd, f.fx, f.fy, f.ta, f.tb};
+    d.add(&w.ckey[k], sizeof(std::uint64_t));
+    d.add(v, sizeof v);
+  }
+  return d.hex();
+}
+
+Run run_once(const std::string& bed, const BenchBedOptions& opt, long steps, int threads) {
   omp_set_num_threads(threads);
   World w = load_bench_bed(bed, opt);
   prepare(w);
+  w.times = StepTimes{};
   const auto t0 = std::chrono::steady_clock::now();
   advance(w, steps);
-  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  *rebuilds = static_cast<long>(w.n_rebuilds);
-  *elements = w.n_elements();
-  *bodies = w.n_bodies();
-  *contacts = w.contacts.size();
-  return s;
+  Run r;
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.rebuilds = static_cast<long>(w.n_rebuilds);
+  r.elements = w.n_elements();
+  r.bodies = w.n_bodies();
+  r.contacts = w.contacts.size();
+  r.times = w.times;
+  r.state = state_digest(w);
+  return r;
 }
 
 double run_lammps(const std::string& script, long steps, int ranks) {
@@ -75,21 +107,41 @@ int main(int argc, char** argv) {
     BenchBedOptions opt;
     opt.clumps = clumps;
     std::vector<std::pair<int, double>> rates;
+    std::string state0;
     for (int t : threads) {
+      std::vector<Run> runs;
+      for (int k = 0; k < repeats; ++k) runs.push_back(run_once(bed, opt, steps, t));
       std::vector<double> r;
-      long rb = 0;
-      std::size_t ne = 0, nb = 0, nc = 0;
-      for (int k = 0; k < repeats; ++k) {
-        const double s = run_once(bed, opt, steps, t, &rb, &ne, &nb, &nc);
-        r.push_back(static_cast<double>(ne) * steps / s);
+      for (const Run& x : runs) {
+        r.push_back(static_cast<double>(x.elements) * steps / x.seconds);
+        if (x.state != runs.front().state)
+          throw Error("repeat " + std::to_string(&x - runs.data()) + " on " + std::to_string(t) +
+                      " thread(s) ended in another state (" + x.state + ", the first " + runs.front().state +
+                      "): the engine is not deterministic");
       }
-      std::sort(r.begin(), r.end());
-      const double med = r[r.size() / 2];
+      if (state0.empty()) state0 = runs.front().state;
+      if (runs.front().state != state0)
+        throw Error(std::to_string(t) + " thread(s) ended in another state (" + runs.front().state + ") than " +
+                    std::to_string(threads.front()) + " (" + state0 + "): the bits depend on the thread count");
+      std::vector<std::size_t> order(r.size());
+      std::iota(order.begin(), order.end(), 0);
+      std::sort(order.begin(), order.end(), [&](std::size_t i, std::size_t j) { return r[i] < r[j]; });
+      const std::size_t mid = order[order.size() / 2];
+      const double med = r[mid];
+      const Run& m = runs[mid];
       rates.emplace_back(t, med);
-      std::printf("pilebed %s threads=%d steps=%ld elements=%zu bodies=%zu contacts=%zu rebuilds=%ld element_steps_per_s=%.4g\n",
-                  clumps ? "clumps" : "discs", t, steps, ne, nb, nc, rb, med);
+      std::printf("pilebed %s threads=%d steps=%ld elements=%zu bodies=%zu contacts=%zu rebuilds=%ld element_steps_per_s=%.4g"
+                  " (min %.4g, max %.4g over %d) state=%s\n",
+                  clumps ? "clumps" : "discs", t, steps, m.elements, m.bodies, m.contacts, m.rebuilds, med,
+                  r[order.front()], r[order.back()], repeats, m.state.c_str());
+      const StepTimes& T = m.times;
+      const double tot = T.neighbour + T.forces + T.integrate + T.guards;
+      if (tot > 0)
+        std::printf("  phases (median run): forces %.0f%%, gather + kick + drift %.0f%%, neighbour list %.0f%%, guards %.0f%%\n",
+                    100 * T.forces / tot, 100 * T.integrate / tot, 100 * T.neighbour / tot, 100 * T.guards / tot);
       std::fflush(stdout);
     }
+    if (threads.size() > 1) std::printf("bits: the same final state on every thread count (%s)\n", state0.c_str());
     if (rates.size() > 1)
       std::printf("speedup %d->%d threads: %.3f\n", rates.front().first, rates.back().first,
                   rates.back().second / rates.front().second);
@@ -105,10 +157,17 @@ int main(int argc, char** argv) {
         return kExitOk;
       }
       for (auto [t, rate] : rates) {
-        const double lr = run_lammps(lammps_script, steps, t);
-        if (lr > 0)
-          std::printf("ratio pilebed/lammps at %d %s: %.3f (pilebed %.4g, lammps %.4g element_steps_per_s)\n", t,
-                      t == 1 ? "process" : "processes", rate / lr, rate, lr);
+        std::vector<double> lr;
+        for (int k = 0; k < repeats; ++k)
+          if (const double x = run_lammps(lammps_script, steps, t); x > 0) lr.push_back(x);
+        if (lr.empty()) continue;
+        std::sort(lr.begin(), lr.end());
+        const double med = lr[lr.size() / 2];
+        std::printf("lammps discs ranks=%d steps=%ld element_steps_per_s=%.4g (min %.4g, max %.4g over %zu)\n", t, steps,
+                    med, lr.front(), lr.back(), lr.size());
+        std::printf("ratio pilebed/lammps at %d %s: %.3f (pilebed %s %.4g, lammps discs %.4g element_steps_per_s%s)\n", t,
+                    t == 1 ? "process" : "processes", rate / med, clumps ? "clumps" : "discs", rate, med,
+                    clumps ? "; per element, against LAMMPS's disc bed" : "");
       }
     }
   } catch (const Error& e) {

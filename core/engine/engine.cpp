@@ -60,40 +60,56 @@ struct BodyPass {
         h(0.5 * w.params.dt), gx(w.params.gx), gy(w.params.gy) {}
 };
 
+// The element world state that follows a body's pose and velocity; returns the largest squared
+// displacement of its elements since the last rebuild. Everything in locals: through the pass's
+// pointers, which the compiler must assume may alias, every store would reload the rest.
+inline double place_elements(const BodyPass& P, std::int64_t b, double x, double y, double c, double s, double vx,
+                             double vy, double om) {
+  double dmax2 = 0;
+  for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
+    const double ox = P.elx[k], oy = P.ely[k];
+    const double rx = c * ox - s * oy, ry = s * ox + c * oy;
+    const double ex = x + rx, ey = y + ry;
+    ElemHot& e = P.el[k];
+    e.x = ex;
+    e.y = ey;
+    e.vx = vx - om * ry;
+    e.vy = vy + om * rx;
+    e.w = om;
+    const double dx = ex - P.xref[k], dy = ey - P.yref[k];
+    dmax2 = std::max(dmax2, dx * dx + dy * dy);
+  }
+  return dmax2;
+}
+
+// Drift of a dynamic body whose velocities have just been kicked, then its elements.
+inline double drift_dynamic(const BodyPass& P, std::int64_t b, double vx, double vy, double om) {
+  const double x = P.x[b] + P.dt * vx, y = P.y[b] + P.dt * vy;
+  const double phi = P.dt * om;
+  P.th[b] += phi;
+  double c = P.c[b], s = P.s[b];
+  rotate(c, s, phi);
+  P.x[b] = x; P.y[b] = y; P.c[b] = c; P.s[b] = s;
+  P.vx[b] = vx; P.vy[b] = vy; P.om[b] = om;
+  return place_elements(P, b, x, y, c, s, vx, vy, om);
+}
+
 // First half-kick, drift, and the element world state that follows, for one
 // body. Returns the largest squared displacement of its elements since the
 // last rebuild.
 inline double kick_drift_body(const BodyPass& P, std::int64_t b) {
   const BodyKind kind = P.kind[b];
-  if (kind == BodyKind::Dynamic) {
-    P.vx[b] += P.h * (P.fx[b] * P.im[b] + P.gx);
-    P.vy[b] += P.h * (P.fy[b] * P.im[b] + P.gy);
-    P.om[b] += P.h * (P.tq[b] * P.iI[b]);
-    P.x[b] += P.dt * P.vx[b];
-    P.y[b] += P.dt * P.vy[b];
-    const double phi = P.dt * P.om[b];
-    P.th[b] += phi;
-    rotate(P.c[b], P.s[b], phi);
-  } else if (kind == BodyKind::Kinematic) {
-    P.x[b] += P.dt * P.vx[b];
-    P.y[b] += P.dt * P.vy[b];
-  } else {
-    return 0;  // fixed: nothing moves
+  if (kind == BodyKind::Dynamic)
+    return drift_dynamic(P, b, P.vx[b] + P.h * (P.fx[b] * P.im[b] + P.gx), P.vy[b] + P.h * (P.fy[b] * P.im[b] + P.gy),
+                         P.om[b] + P.h * (P.tq[b] * P.iI[b]));
+  if (kind == BodyKind::Kinematic) {
+    const double vx = P.vx[b], vy = P.vy[b];
+    const double x = P.x[b] + P.dt * vx, y = P.y[b] + P.dt * vy;
+    P.x[b] = x;
+    P.y[b] = y;
+    return place_elements(P, b, x, y, P.c[b], P.s[b], vx, vy, P.om[b]);
   }
-  double dmax2 = 0;
-  const double c = P.c[b], s = P.s[b], x = P.x[b], y = P.y[b], vx = P.vx[b], vy = P.vy[b], om = P.om[b];
-  for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
-    const double rx = c * P.elx[k] - s * P.ely[k], ry = s * P.elx[k] + c * P.ely[k];
-    ElemHot& e = P.el[k];
-    e.x = x + rx;
-    e.y = y + ry;
-    e.vx = vx - om * ry;
-    e.vy = vy + om * rx;
-    e.w = om;
-    const double dx = e.x - P.xref[k], dy = e.y - P.yref[k];
-    dmax2 = std::max(dmax2, dx * dx + dy * dy);
-  }
-  return dmax2;
+  return 0;  // fixed: nothing moves
 }
 
 using StepClock = std::chrono::steady_clock;
@@ -297,12 +313,13 @@ double gather_kick(World& w, bool kick, bool fuse) {
         for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
           const std::int32_t ent = P.adj[q];
           const ContactForce& f = P.F[ent >> 1];
-          // Side b receives −F (negation is exact) and its own torque: a select,
-          // not a branch, since the side is random.
-          const double sign = (ent & 1) ? -1.0 : 1.0;
-          ex += sign * f.fx;
-          ey += sign * f.fy;
-          et += (ent & 1) ? f.tb : f.ta;
+          // Side b receives −F (negation is exact: the same bits as a product with −1) and its own
+          // torque: selects, not branches, since the side is random.
+          const bool side_b = ent & 1;
+          const double cfx = f.fx, cfy = f.fy;
+          ex += side_b ? -cfx : cfx;
+          ey += side_b ? -cfy : cfy;
+          et += side_b ? f.tb : f.ta;
         }
         const double rx = P.el[k].x - bx, ry = P.el[k].y - by;
         fx += ex;
@@ -313,9 +330,17 @@ double gather_kick(World& w, bool kick, bool fuse) {
       P.fy[b] = fy;
       P.tq[b] = tq;
       if (kick) {
-        P.vx[b] += P.h * (fx * P.im[b] + P.gx);
-        P.vy[b] += P.h * (fy * P.im[b] + P.gy);
-        P.om[b] += P.h * (tq * P.iI[b]);
+        // The second half-kick; fused, the next step's first half-kick follows with the same forces, so
+        // the same increments (begin_step computes them from the stored forces: the same bits).
+        const double ax = P.h * (fx * P.im[b] + P.gx), ay = P.h * (fy * P.im[b] + P.gy), aw = P.h * (tq * P.iI[b]);
+        const double vx = P.vx[b] + ax, vy = P.vy[b] + ay, om = P.om[b] + aw;
+        if (fuse) {
+          dmax2 = std::max(dmax2, drift_dynamic(P, b, vx + ax, vy + ay, om + aw));
+          continue;
+        }
+        P.vx[b] = vx;
+        P.vy[b] = vy;
+        P.om[b] = om;
       }
     }
     if (fuse) dmax2 = std::max(dmax2, kick_drift_body(P, b));
