@@ -122,15 +122,18 @@ ensemble: build
 # (`pilebed-query --index … studies`), then the report runs/<scale>/studies/studies.md with one table and
 # one figure per knob and the recommended settings. STUDIES= picks some (default: all); STUDY_CASES= adds
 # the row's cases (default: the single open pile); STUDY_RUNS= the runs folder. One stage at a time on
-# STUDY_THREADS threads (1: the wall times compare with pilebed-bench's one-core figures).
+# STUDY_THREADS threads (1: the wall times compare with pilebed-bench's one-core figures). STUDY_SEEDS="1 2 3"
+# runs them on each of those beds (runs/<scale>/seed<k>/) and pools them (runs/<scale>/studies_pooled/).
 STUDY_SCALE   ?= demo
+STUDY_SEEDS   ?=
 STUDY_RUNS    ?= runs
 STUDY_THREADS ?= 1
 STUDIES       ?=
 STUDY_CASES   ?= single_open
 studies: build
 	OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/studies.py --scale $(STUDY_SCALE) --build $(BUILD) \
-	  --runs $(STUDY_RUNS) --threads $(STUDY_THREADS) --cases $(STUDY_CASES) $(if $(STUDIES),--studies $(STUDIES))
+	  --runs $(STUDY_RUNS) --threads $(STUDY_THREADS) --cases $(STUDY_CASES) $(if $(STUDIES),--studies $(STUDIES)) \
+	  $(if $(STUDY_SEEDS),--seeds $(STUDY_SEEDS))
 
 clean:
 	rm -rf $(BUILD) $(SAN_BUILD)

@@ -5,12 +5,15 @@
 // of redoing it.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sstream>
 #include <string>
+#include <vector>
 
 #include "core/base/error.hpp"
 #include "core/io/index.hpp"
@@ -243,4 +246,65 @@ TEST(WorkflowStudies, TinyScaleEveryKnob) {
   EXPECT_NE(md.find("## Recommended settings"), std::string::npos);
   EXPECT_NE(md.find("## The resolution of one bed"), std::string::npos);
   fs::remove_all(runs);
+}
+
+// Several beds: the same study on two tiny beds, pooled. Each bed's change of R_t against its own reference
+// (read here from that bed's index) gives the pooled mean and the 95% Student interval (t = 12.706 for two
+// beds), worked out here again from the two indexes and compared with the pooled table.
+TEST(WorkflowStudies, PooledOverTwoBedsFromEachBedsIndex) {
+  if (!fs::exists(fs::path(PILEBED_BINARY_DIR) / "pilebed-query") || !fs::exists("/usr/bin/python3"))
+    GTEST_SKIP() << "stage binaries or /usr/bin/python3 missing";
+  const fs::path runs = fs::temp_directory_path() / ("pilebed-pooled-" + std::to_string(::getpid()));
+  fs::remove_all(runs);
+  const std::string cmd = "cd '" PILEBED_SOURCE_DIR "' && OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/studies.py "
+                          "--scale tiny --seeds 1 2 --studies load_rate --build '" PILEBED_BINARY_DIR "' --runs '" +
+                          runs.string() + "' > '" + runs.string() + ".log' 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << "see " << runs << ".log";
+
+  // Each bed's rows, by variant.
+  std::map<std::string, std::vector<double>> d, rt;
+  for (const char* seed : {"seed1", "seed2"}) {
+    Index ix((runs / "tiny" / seed / "index.sqlite").string(), Index::Mode::read_only);
+    const Table t = ix.query("SELECT variant, R_t, dR_t_vs_reference FROM study_variants WHERE study = 'load_rate'");
+    ASSERT_EQ(t.rows.size(), 4u) << seed;
+    for (std::size_t i = 0; i < t.rows.size(); ++i) {
+      d[cell(t, i, "variant")].push_back(number(t, i, "dR_t_vs_reference"));
+      rt[cell(t, i, "variant")].push_back(number(t, i, "R_t"));
+    }
+  }
+  // Two beds, not one bed twice.
+  EXPECT_NE(rt["v0.1"][0], rt["v0.1"][1]);
+
+  // The pooled table, row by row.
+  std::ifstream in(runs / "tiny" / "studies_pooled" / "studies.csv");
+  ASSERT_TRUE(in) << "no pooled table";
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::string> cols;
+  for (std::stringstream ss(line); std::getline(ss, line, ',');) cols.push_back(line);
+  auto col = [&](const std::string& n) {
+    const auto it = std::find(cols.begin(), cols.end(), n);
+    EXPECT_NE(it, cols.end()) << n;
+    return static_cast<std::size_t>(it - cols.begin());
+  };
+  int rows = 0;
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    for (std::stringstream ss(line); std::getline(ss, line, ',');) f.push_back(line);
+    ASSERT_EQ(f.size(), cols.size());
+    ++rows;
+    const std::string v = f[col("variant")];
+    ASSERT_EQ(d[v].size(), 2u) << v;
+    EXPECT_EQ(f[col("beds")], "2") << v;
+    const double mean = 0.5 * (d[v][0] + d[v][1]);
+    const double sd = std::fabs(d[v][0] - d[v][1]) / std::sqrt(2.0);
+    const double half = 12.706204736174707 * sd / std::sqrt(2.0);
+    EXPECT_NEAR(std::stod(f[col("dR_t_mean")]), mean, 1e-12) << v;
+    EXPECT_NEAR(std::stod(f[col("dR_t_ci_lo")]), mean - half, 1e-9) << v;
+    EXPECT_NEAR(std::stod(f[col("dR_t_ci_hi")]), mean + half, 1e-9) << v;
+    EXPECT_NEAR(std::stod(f[col("R_t_mean")]), 0.5 * (rt[v][0] + rt[v][1]), 1e-6 * rt[v][0]) << v;
+  }
+  EXPECT_EQ(rows, 4);
+  std::error_code ec;
+  fs::remove_all(runs, ec);
 }

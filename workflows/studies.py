@@ -11,6 +11,13 @@ and against halving and doubling.
 
     /usr/bin/python3 workflows/studies.py --scale tiny --build build --runs runs            (every study)
     /usr/bin/python3 workflows/studies.py --scale demo --studies load_rate cure_time        (some)
+    /usr/bin/python3 workflows/studies.py --scale demo --seeds 1 2 3 --studies load_rate    (pooled over beds)
+
+One bed is one draw of a chaotic granular path (the `replicate` study measures how far R_t moves for a
+change of a few parts per million): with --seeds the same studies run on every bed (runs/<scale>/seed<k>/)
+and a pooled report (<runs>/<scale>/studies_pooled/) gives, per variant, the change of R_t against the
+reference paired bed by bed, its mean and 95% interval over the beds, and the cheapest setting whose whole
+interval lies within the quasi-static criterion.
 
 A variant whose output exists is not run again; every stage runs with --resume. A variant that stops (the
 installation refusing 350 m/s, a guard) is a result, not an error: its row says why, and the studies go
@@ -381,10 +388,157 @@ def report(a, R, table, timing):
     print(f"studies: report {R.dir}/studies.md, figures in {figs}/")
 
 
+def t975(dof):
+    """The two-sided 95% Student t factor (scipy's, as workflows/validation.py uses)."""
+    from scipy.stats import t as student_t
+    return float(student_t.ppf(0.975, dof))
+
+
+def pool_rows(per_seed):
+    """Rows of `pilebed-query studies` from several beds -> {(study, variant): pooled numbers}. The change of
+    R_t against the reference is paired within each bed (each bed has its own reference), then its mean and
+    95% interval are taken over the beds."""
+    groups = {}
+    for seed, rows in per_seed.items():
+        for r in rows:
+            groups.setdefault((r["study"], r["variant"]), []).append((seed, r))
+    out = {}
+    for key, items in groups.items():
+        d = [num(r["dR_t_vs_reference"]) for _, r in items]
+        d = [x for x in d if x is not None]
+        rt = [num(r["R_t"]) for _, r in items if num(r["R_t"]) is not None]
+        wt = [num(r["wall_time_s"]) for _, r in items if num(r["wall_time_s"]) is not None]
+        err = [num(r["energy_err_rel"]) for _, r in items if num(r["energy_err_rel"]) is not None]
+        n = len(d)
+        mean = sum(d) / n if n else None
+        sd = (sum((x - mean) ** 2 for x in d) / (n - 1)) ** 0.5 if n > 1 else None
+        half = t975(n - 1) * sd / n ** 0.5 if n > 1 else None
+        first = items[0][1]
+        out[key] = {
+            "study": key[0], "variant": key[1], "value": first["value"], "reference": first["reference"],
+            "beds": len(items), "beds_with_R_t": len(rt), "seeds": " ".join(str(sd_) for sd_, _ in items),
+            "stopped_beds": sum(1 for _, r in items if r["failed_runs"] not in ("0", "") or num(r["R_t"]) is None),
+            "quasi_static_beds": sum(1 for _, r in items if r["quasi_static"] == "1"),
+            "R_t_mean": sum(rt) / len(rt) if rt else None,
+            "R_t_sd": (sum((x - sum(rt) / len(rt)) ** 2 for x in rt) / (len(rt) - 1)) ** 0.5 if len(rt) > 1 else None,
+            "dR_t_mean": mean, "dR_t_sd": sd, "dR_t_ci_lo": None if half is None else mean - half,
+            "dR_t_ci_hi": None if half is None else mean + half,
+            "wall_time_s_mean": sum(wt) / len(wt) if wt else None,
+            "energy_err_max": max(err) if err else None,
+        }
+    return out
+
+
+def pooled_recommend(rows, n_beds):
+    """The cheapest variant run on every bed, stopped on none, whose 95% interval of the change against the
+    reference lies within the quasi-static criterion and whose energy error stays within its bound."""
+    good = [r for r in rows if r["reference"] != "1" and r["beds"] == n_beds and r["stopped_beds"] == 0 and
+            r["dR_t_ci_lo"] is not None and -QS_TOL <= r["dR_t_ci_lo"] and r["dR_t_ci_hi"] <= QS_TOL and
+            r["energy_err_max"] is not None and r["energy_err_max"] <= ENERGY_TOL]
+    return min(good, key=lambda r: r["wall_time_s_mean"]) if good else None
+
+
+def pooled_report(a, seeds, table):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    per_seed = {}
+    for k in seeds:
+        index = f"{a.runs}/{a.scale}/seed{k}/index.sqlite"
+        per_seed[k] = query(a.build, index, "studies") if os.path.exists(index) else []
+    pooled = pool_rows(per_seed)
+    d = f"{a.runs}/{a.scale}/studies_pooled"
+    figs = f"{d}/figures"
+    os.makedirs(figs, exist_ok=True)
+    cols = ["study", "variant", "value", "reference", "beds", "seeds", "beds_with_R_t", "stopped_beds",
+            "quasi_static_beds", "R_t_mean", "R_t_sd", "dR_t_mean", "dR_t_sd", "dR_t_ci_lo", "dR_t_ci_hi",
+            "wall_time_s_mean", "energy_err_max"]
+    order = list(table)
+    rows = sorted(pooled.values(), key=lambda r: (order.index(r["study"]) if r["study"] in order else len(order),
+                                                  float(r["value"])))
+    tmp = f"{d}/studies.csv.tmp"
+    with open(tmp, "w") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({c: ("" if r[c] is None else r[c]) for c in cols})
+    os.replace(tmp, f"{d}/studies.csv")
+    n = len(seeds)
+    out = [f"# Speed against accuracy over {n} beds — scale `{a.scale}`, seeds {' '.join(map(str, seeds))}", "",
+           "Each bed runs the same studies (its own report: `" + f"{a.runs}/{a.scale}/seed<k>/studies/studies.md`). "
+           "Here, per variant: R_t = R_p + R_s of the reported pile (kN/m, mean ± sample standard deviation over "
+           "the beds); ΔR_t, the change against the reference taken on each bed against its own reference, then "
+           "its mean and 95% Student interval over the beds; the mean wall time of the variant's own stages; the "
+           "largest energy error. A setting is recommended when it ran on every bed, stopped on none, its whole "
+           f"interval lies within ±{QS_TOL:.0%} and its energy error within {ENERGY_TOL:.0%}: the pooled form of "
+           "the quasi-static criterion (one bed's criterion cannot be read where its replicate spread is wider).", ""]
+    rec = []
+    for name in order:
+        rs = [r for r in rows if r["study"] == name]
+        if not rs:
+            continue
+        first, _, ref, what, speed_only = table[name]
+        out += [f"## {name}", "", f"Reference: {what} ({fmt_value(ref)}).", "",
+                "| variant | beds | stopped | quasi-static (beds) | R_t | ΔR_t mean | 95% interval | wall s | energy err (max) |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for r in rs:
+            rt = "–" if r["R_t_mean"] is None else f"{r['R_t_mean'] / 1e3:,.0f}" + (
+                "" if r["R_t_sd"] is None else f" ± {r['R_t_sd'] / 1e3:,.0f}")
+            ci = "–" if r["dR_t_ci_lo"] is None else f"[{r['dR_t_ci_lo']:+.1%}, {r['dR_t_ci_hi']:+.1%}]"
+            out.append("| " + " | ".join([
+                r["variant"] + (" (ref)" if r["reference"] == "1" else ""), str(r["beds"]), str(r["stopped_beds"]),
+                str(r["quasi_static_beds"]), rt, cell(r["dR_t_mean"], "{:+.1%}"), ci,
+                cell(r["wall_time_s_mean"], "{:.1f}"), cell(r["energy_err_max"], "{:.1e}")]) + " |")
+        best = pooled_recommend(rs, n)
+        if name == "replicate":
+            sds = [r["dR_t_mean"] for r in rs if r["reference"] != "1" and r["dR_t_mean"] is not None]
+            line = ("The resolution of one bed, over the beds: the replicates' mean changes of R_t, " +
+                    ", ".join(f"{x:+.1%}" for x in sds) + "." if sds else "–")
+        elif best:
+            line = (f"Cheapest setting whose interval lies within ±{QS_TOL:.0%}: **{best['variant']}** "
+                    f"({best['wall_time_s_mean']:.1f} s, ΔR_t {best['dR_t_mean']:+.1%} "
+                    f"[{best['dR_t_ci_lo']:+.1%}, {best['dR_t_ci_hi']:+.1%}]).")
+        else:
+            line = f"No setting other than the reference has its interval within ±{QS_TOL:.0%} over these beds."
+        out += ["", line, ""]
+        rec.append((name, line))
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        for r in rs:
+            if r["reference"] == "1" or r["dR_t_mean"] is None or not r["wall_time_s_mean"]:
+                continue
+            lo = r["dR_t_mean"] - (r["dR_t_ci_lo"] if r["dR_t_ci_lo"] is not None else r["dR_t_mean"])
+            hi = (r["dR_t_ci_hi"] if r["dR_t_ci_hi"] is not None else r["dR_t_mean"]) - r["dR_t_mean"]
+            ax.errorbar(r["wall_time_s_mean"], r["dR_t_mean"], yerr=[[lo], [hi]], fmt="o", capsize=3)
+            ax.annotate(r["variant"], (r["wall_time_s_mean"], r["dR_t_mean"]), fontsize=7, xytext=(4, 4),
+                        textcoords="offset points")
+        for y in (-QS_TOL, QS_TOL):
+            ax.axhline(y, color="tab:green", lw=1, ls=":")
+        ax.axhline(0, color="0.6", lw=1)
+        ax.set_xscale("log")
+        ax.set_xlabel("mean wall time of the variant's own stages (s)")
+        ax.set_ylabel("ΔR_t against the reference (mean, 95% interval)")
+        ax.set_title(f"{name} ({a.scale}, {n} beds)", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(f"{figs}/study_{name}.png", dpi=120)
+        plt.close(fig)
+        out += [f"![{name}](figures/study_{name}.png)", ""]
+    out += ["## Recommended settings", "", "| knob | over the beds |", "|---|---|"]
+    out += [f"| {n_} | {line} |" for n_, line in rec]
+    out.append("")
+    tmp = f"{d}/studies.md.tmp"
+    with open(tmp, "w") as f:
+        f.write("\n".join(out))
+    os.replace(tmp, f"{d}/studies.md")
+    print(f"studies: pooled report {d}/studies.md over {n} beds")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scale", default="demo")
     ap.add_argument("--seed", type=int, default=None, help="bed seed (default: the scale's bed, runs/<scale>/)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None,
+                    help="several beds: the studies on each (runs/<scale>/seed<k>/), then the pooled report")
     ap.add_argument("--build", default="build")
     ap.add_argument("--runs", default="runs")
     ap.add_argument("--threads", type=int, default=1)
@@ -395,14 +549,23 @@ def main():
     a = ap.parse_args()
     if a.cases[0] != "single_open":
         ap.error("--cases: single_open first (the ratios' denominator)")
-    if a.report_only:
-        R = Runner(a)
-        table = studies_of_base(R, a.cases[0], a.build)
-        tp = f"{R.dir}/timing.json"
-        timing = json.load(open(tp)) if os.path.exists(tp) else {}
-    else:
-        R, table, timing = run_studies(a)
-    report(a, R, table, timing)
+    if a.seeds and a.seed is not None:
+        ap.error("--seed and --seeds: one or the other")
+    if a.seeds and len(set(a.seeds)) != len(a.seeds):
+        ap.error("--seeds: each bed once")
+    table = None
+    for seed in (a.seeds or [a.seed]):
+        a.seed = seed
+        if a.report_only:
+            R = Runner(a)
+            table = studies_of_base(R, a.cases[0], a.build)
+            tp = f"{R.dir}/timing.json"
+            timing = json.load(open(tp)) if os.path.exists(tp) else {}
+        else:
+            R, table, timing = run_studies(a)
+        report(a, R, table, timing)
+    if a.seeds:
+        pooled_report(a, a.seeds, table)
 
 
 if __name__ == "__main__":
