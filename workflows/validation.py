@@ -10,6 +10,12 @@ regenerates everything: `make -f workflows/pipeline.mk SCALE=<scale> SEED=<k>`).
 
 A bed folder counts when its index holds all three cases (single_open, three_open, three_closed);
 the others are listed as incomplete.
+
+    /usr/bin/python3 workflows/validation.py --variant capsule_tip --beds runs/paper/seed1 ... --out DIR
+
+reads instead the three cases that workflows/sensitivity.py ran on each bed as variant NAME
+(<bed>/sens/NAME/: its own index, the single pile at its top, the row's cases beside it); the bed's
+deposition comes from the bed's own index.
 """
 import argparse
 import csv
@@ -48,12 +54,32 @@ def pm(v, d=2, scale=1.0):
     return f"{scale * m:,.{d}f}" + (f" ± {scale * s:,.{d}f}" if math.isfinite(s) else "")
 
 
-def bed_record(folder):
-    index = os.path.join(folder, "index.sqlite")
+# A sensitivity variant's index holds its pile stages but not the bed they branch from (the bed's own index
+# does), so its cases are read from the capacities of its newest successful load run per case, the same
+# rows table2 shows for a pipeline bed (the reported pile: the single one or the row's centre, which indexes
+# of every schema version name by role), and the ratio is taken against its own single pile.
+SENS_CASES = """
+SELECT c.name AS case_name, k.R_p_plus_R_s AS R_t, k.R_p, k.R_s, r.run_id AS load_run_id
+FROM runs r JOIN cases c ON c.case_id = r.case_id
+JOIN capacities k ON k.run_id = r.run_id AND k.kind = 'at_0.1D' AND k.role IN ('single', 'centre')
+WHERE r.stage = 'load' AND r.status = 'ok'
+  AND r.run_id = (SELECT MAX(r2.run_id) FROM runs r2 WHERE r2.case_id = r.case_id AND r2.stage = 'load' AND r2.status = 'ok')
+"""
+
+
+def bed_record(folder, variant=None):
+    index = os.path.join(folder, "index.sqlite") if not variant else os.path.join(folder, "sens", variant, "index.sqlite")
     if not os.path.exists(index):
         return None
     db = sqlite3.connect(f"file:{index}?mode=ro", uri=True)
-    t2 = {r["case_name"]: r for r in q(db, "SELECT * FROM table2 ORDER BY bed_run_id DESC")}
+    if variant:
+        t2 = {r["case_name"]: r for r in q(db, SENS_CASES)}
+        if any(c not in t2 for c in CASES):
+            return None
+        for c in CASES:
+            t2[c]["R_t_ratio"] = t2[c]["R_t"] / t2["single_open"]["R_t"]
+    else:
+        t2 = {r["case_name"]: r for r in q(db, "SELECT * FROM table2 ORDER BY bed_run_id DESC")}
     if any(c not in t2 for c in CASES):
         return None
     rec = {"folder": folder, "cases": {}, "wall": {}}
@@ -63,10 +89,17 @@ def bed_record(folder):
         rec["cases"][c] = {"R_t": r["R_t"], "R_p": r["R_p"], "R_s": r["R_s"], "ratio": r["R_t_ratio"],
                            "R_p_over_R_t": r["R_p"] / r["R_t"] if r["R_t"] else float("nan"),
                            "ring_share": lm.get("ring_share"), "D_over_d50": lm.get("D_over_d50")}
-    for r in q(db, """SELECT COALESCE(c.name, '(shared)') AS case_name, r.stage, r.wall_time_s, r.steps
-                      FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id WHERE r.status = 'ok' ORDER BY r.run_id"""):
+    wall_sql = """SELECT COALESCE(c.name, '(shared)') AS case_name, r.stage, r.wall_time_s, r.steps
+                  FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id WHERE r.status = 'ok' ORDER BY r.run_id"""
+    if variant:  # the bed's own stages first (fit, deposit), from the bed's index
+        bed_db = sqlite3.connect(f"file:{os.path.join(folder, 'index.sqlite')}?mode=ro", uri=True)
+        for r in q(bed_db, wall_sql):
+            if r["stage"] in ("fit", "deposit"):
+                rec["wall"][f"{r['case_name']}/{r['stage']}"] = (r["wall_time_s"], r["steps"])
+    for r in q(db, wall_sql):
         rec["wall"][f"{r['case_name']}/{r['stage']}"] = (r["wall_time_s"], r["steps"])
-    with h5py.File(os.path.join(folder, "single_open", "loaded.h5"), "r") as f:
+    single = os.path.join(folder, "sens", variant, "loaded.h5") if variant else os.path.join(folder, "single_open", "loaded.h5")
+    with h5py.File(single, "r") as f:
         rec["revision"] = f.attrs.get("git_revision", f.attrs.get("program_version", b"?"))
         rec["revision"] = rec["revision"].decode() if isinstance(rec["revision"], bytes) else str(rec["revision"])
         raw = f["/pilebed/stage/meta"][()]
@@ -80,10 +113,11 @@ def main():
     ap.add_argument("--beds", nargs="+", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--scale", default="paper")
+    ap.add_argument("--variant", default=None, help="the cases workflows/sensitivity.py ran as this variant")
     a = ap.parse_args()
     recs, incomplete = [], []
     for b in a.beds:
-        r = bed_record(b)
+        r = bed_record(b, a.variant)
         (recs if r else incomplete).append(r if r else b)
     if not recs:
         sys.exit("validation.py: no bed folder holds all three cases: " + ", ".join(a.beds))
@@ -110,7 +144,9 @@ def main():
     n = len(recs)
     L = [f"# Validation record — scale `{a.scale}`, {n} bed{'s' if n != 1 else ''}\n",
          f"Program revision(s): {', '.join(sorted({r['revision'] for r in recs}))}; wall model: "
-         f"{', '.join(sorted({r['wall_model'] for r in recs}))}. Beds: {', '.join(r['folder'] for r in recs)}"
+         f"{', '.join(sorted({r['wall_model'] for r in recs}))}"
+         + (f" (sensitivity variant `{a.variant}`, `<bed>/sens/{a.variant}/`)" if a.variant else "")
+         + f". Beds: {', '.join(r['folder'] for r in recs)}"
          + (f"; incomplete (not counted): {', '.join(incomplete)}" if incomplete else "") + ".\n",
          "Means ± sample standard deviation over the beds (no ± with one bed). kN per metre of thickness at "
          "settlement 0.1 D; R_t = R_p + R_s as the study's Table 2 sums it; ratios to the single open pile on the same bed.\n",
@@ -163,7 +199,7 @@ def main():
         L.append(f"| {k} | " + " | ".join(cells) + " |")
     L.append("")
     fig_src = os.path.join(recs[0]["folder"], "figures")
-    if os.path.isdir(fig_src):
+    if os.path.isdir(fig_src) and not a.variant:
         fd = os.path.join(a.out, "figures")
         os.makedirs(fd, exist_ok=True)
         L.append("## Figures (first bed)\n")
@@ -172,7 +208,7 @@ def main():
                 shutil.copy2(os.path.join(fig_src, name), os.path.join(fd, name))
                 L.append(f"![{name}](figures/{name})\n")
     rep = os.path.join(recs[0]["folder"], "report.md")
-    if os.path.exists(rep):
+    if os.path.exists(rep) and not a.variant:
         shutil.copy2(rep, os.path.join(a.out, "report_bed1.md"))
         L.append("The first bed's full report: [report_bed1.md](report_bed1.md) (its figure links point at the run folder; "
                  "the same figures are in `figures/` here).\n")
