@@ -89,15 +89,23 @@ def bed_record(folder, variant=None):
         rec["cases"][c] = {"R_t": r["R_t"], "R_p": r["R_p"], "R_s": r["R_s"], "ratio": r["R_t_ratio"],
                            "R_p_over_R_t": r["R_p"] / r["R_t"] if r["R_t"] else float("nan"),
                            "ring_share": lm.get("ring_share"), "D_over_d50": lm.get("D_over_d50")}
-    wall_sql = """SELECT COALESCE(c.name, '(shared)') AS case_name, r.stage, r.wall_time_s, r.steps
+    # Wall time and steps of every stage, and where the engine's time went and the peak resident memory, from
+    # the metrics stages record since they account their phases (older runs: blank).
+    wall_sql = """SELECT COALESCE(c.name, '(shared)') AS case_name, r.stage, r.wall_time_s, r.steps,
+                  (SELECT value FROM metrics m WHERE m.run_id = r.run_id AND m.name = 'peak_rss_mib') AS rss,
+                  (SELECT value FROM metrics m WHERE m.run_id = r.run_id AND m.name = 'time_forces_s') AS t_forces,
+                  (SELECT value FROM metrics m WHERE m.run_id = r.run_id AND m.name = 'time_integrate_s') AS t_integrate,
+                  (SELECT value FROM metrics m WHERE m.run_id = r.run_id AND m.name = 'time_neighbour_s') AS t_neighbour
                   FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id WHERE r.status = 'ok' ORDER BY r.run_id"""
     if variant:  # the bed's own stages first (fit, deposit), from the bed's index
         bed_db = sqlite3.connect(f"file:{os.path.join(folder, 'index.sqlite')}?mode=ro", uri=True)
         for r in q(bed_db, wall_sql):
             if r["stage"] in ("fit", "deposit"):
                 rec["wall"][f"{r['case_name']}/{r['stage']}"] = (r["wall_time_s"], r["steps"])
+                rec.setdefault("cost", {})[f"{r['case_name']}/{r['stage']}"] = r
     for r in q(db, wall_sql):
         rec["wall"][f"{r['case_name']}/{r['stage']}"] = (r["wall_time_s"], r["steps"])
+        rec.setdefault("cost", {})[f"{r['case_name']}/{r['stage']}"] = r
     single = os.path.join(folder, "sens", variant, "loaded.h5") if variant else os.path.join(folder, "single_open", "loaded.h5")
     with h5py.File(single, "r") as f:
         rec["revision"] = f.attrs.get("git_revision", f.attrs.get("program_version", b"?"))
@@ -198,6 +206,16 @@ def main():
             cells.append("–" if ws is None else f"{ws:,.0f}" + (f" ({st:,})" if st is not None else ""))
         L.append(f"| {k} | " + " | ".join(cells) + " |")
     L.append("")
+    costed = [(k, r["cost"][k]) for r in recs[:1] for k in stages if r.get("cost", {}).get(k, {}).get("rss") is not None]
+    if costed:
+        L += ["Where the first bed's time went (the engine's phases, share of the stage's wall time) and the peak "
+              "resident memory of each stage:\n",
+              "| case / stage | forces | gather + kick + drift | neighbour list | peak memory (MiB) |", "|---|---|---|---|---|"]
+        for k, c in costed:
+            w = c["wall_time_s"] or float("nan")
+            share = lambda x: "–" if x is None else f"{x / w:.0%}"
+            L.append(f"| {k} | {share(c['t_forces'])} | {share(c['t_integrate'])} | {share(c['t_neighbour'])} | {c['rss']:,.0f} |")
+        L.append("")
     fig_src = os.path.join(recs[0]["folder"], "figures")
     if os.path.isdir(fig_src) and not a.variant:
         fd = os.path.join(a.out, "figures")
