@@ -39,7 +39,7 @@ int main(int argc, char** argv) {
     apply_numerics(w.params, sc);
     const Phase ph = begin_cure(w, L, st, sc.cure, sc.numerics.freeze_far_field);
     if (const std::string note = far_field_note(st, "cure"); !note.empty()) run.log(note);
-    const int frozen = st.meta["plug"]["total"].get<int>();
+    const int frozen = st.meta.at("plug").get<PlugMeta>().total;
     run.log("plug: " + sc.cure.plug + (frozen ? ", " + std::to_string(frozen) + " particles frozen into the pipes" : "") +
             "; holding " + std::to_string(ph.steps) + " steps (" + fmt("%.4g", st.meta["cure"]["time"].get<double>()) +
             " s)");

@@ -32,11 +32,10 @@ using nlohmann::json;
 
 // The plug of each pile and the forces at depth, for the run log.
 void log_at_depth(StageRun& run, const StageState& st, const std::vector<PileForces>& f) {
-  for (const json& q : st.meta["install"]["plug"])
-    run.log("plug of pile " + std::to_string(q["pile"].get<int>()) + " (" + q["role"].get<std::string>() + "): length " +
-            fmt("%.3g", q["plug_length"].get<double>()) + " m at depth " + fmt("%.3g", q["depth"].get<double>()) +
-            " m, PLR " + fmt("%.3f", q["plr"].get<double>()) + ", IFR over the last diameter " +
-            fmt("%.3f", q["ifr_last_D"].get<double>()) + ": " + q["mode"].get<std::string>());
+  for (const PlugRecord& q : st.meta.at("install").get<InstallMeta>().plug)
+    run.log("plug of pile " + std::to_string(q.pile) + " (" + q.role + "): length " + fmt("%.3g", q.plug_length) +
+            " m at depth " + fmt("%.3g", q.depth) + " m, PLR " + fmt("%.3f", q.plr) + ", IFR over the last diameter " +
+            fmt("%.3f", q.ifr_last_D) + ": " + q.mode);
   for (const PileForces& x : f)
     run.log("at depth: pile " + std::to_string(x.pile) + " R_p " + fmt("%.4g", 1e-3 * x.r_p) + " kN/m, R_fi " +
             fmt("%.4g", 1e-3 * x.r_fi) + ", R_fo " + fmt("%.4g", 1e-3 * x.r_fo) + " (R_fe " + fmt("%.4g", 1e-3 * x.r_fe) +
@@ -51,18 +50,19 @@ std::vector<Metric> install_metrics(const World& w, const PileLayout& L, const S
   double peak = 0;
   for (double v : st.series.at(pre + "total")) peak = std::max(peak, v);
   const PileForces& r = f[L.reported];
-  const json& plug = st.meta["install"]["plug"][L.reported];
-  const std::string mode = plug["mode"].get<std::string>();
+  const InstallMeta im = st.meta.at("install").get<InstallMeta>();
+  const PlugRecord& plug = im.plug.at(static_cast<std::size_t>(L.reported));
+  const std::string& mode = plug.mode;
   return {
       {"install_depth", surface - r.tip_y, "m"},
-      {"install_speed", st.meta["install"]["speed"].get<double>(), "m/s"},
+      {"install_speed", im.speed, "m/s"},
       {"driving_resistance_final", r.total, "N/m"},
       {"driving_resistance_peak", peak, "N/m"},
       {"R_p_final", r.r_p, "N/m"},
       {"plug_particles", static_cast<double>(r.n_inside), "-"},
       {"plug_length", r.plug_length, "m"},
-      {"ifr_last_D", plug["ifr_last_D"].get<double>(), "-"},
-      {"plr", plug["plr"].get<double>(), "-"},
+      {"ifr_last_D", plug.ifr_last_D, "-"},
+      {"plr", plug.plr, "-"},
       {"plugged", mode == "plugged" ? 1.0 : mode == "coring" ? 0.0 : 0.5, "-"},
       {"R_p_cap_final", r.r_p_cap, "N/m"},
       {"D_over_d50", L.diameter / median_particle_size(w), "-"},
@@ -110,9 +110,9 @@ int main(int argc, char** argv) {
               fmt("%.4g", p.length) + " m");
     apply_numerics(w.params, sc);
     const Phase ph = begin_install(w, L, st, sc.pile, surface, sc.source);
-    run.log("driving " + std::to_string(ph.steps) + " steps at " + fmt("%.6g", st.meta["install"]["speed"].get<double>()) +
-            " m/s from tip " + fmt("%.4g", st.meta["install"]["tip_y_start"].get<double>()) + " m to " +
-            fmt("%.4g", st.meta["install"]["tip_y_target"].get<double>()) + " m");
+    const InstallMeta im = st.meta.at("install").get<InstallMeta>();
+    run.log("driving " + std::to_string(ph.steps) + " steps at " + fmt("%.6g", im.speed) + " m/s from tip " +
+            fmt("%.4g", im.tip_y_start) + " m to " + fmt("%.4g", im.tip_y_target) + " m");
     RunOptions ro = run.run_options(ph.steps);
     ro.after_step = ph.after_step;
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);

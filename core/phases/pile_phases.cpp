@@ -5,10 +5,12 @@
 #include <cstdio>
 #include <limits>
 #include <memory>
+#include <optional>
 
 #include "core/base/error.hpp"
 #include "core/base/format.hpp"
 #include "core/engine/engine.hpp"
+#include "core/phases/stage_meta.hpp"
 
 namespace pilebed {
 namespace {
@@ -260,9 +262,18 @@ Phase begin_install(World& w, PileLayout& L, StageState& st, const PileSpec& spe
   lj["surface_y"] = surface_y;
   lj["tip_y_placed"] = tip0;
   st.meta["piles"] = lj;
-  st.meta["install"] = {{"speed", v}, {"speed_nominal", spec.install_speed}, {"dt", spec.dt}, {"steps", n},
-                        {"start_step", start}, {"record_every_steps", rec}, {"surface_y", surface_y},
-                        {"tip_y_start", tip0}, {"tip_y_target", target}, {"distance", dist}};
+  InstallMeta im;
+  im.speed = v;
+  im.speed_nominal = spec.install_speed;
+  im.dt = spec.dt;
+  im.steps = n;
+  im.start_step = start;
+  im.record_every_steps = rec;
+  im.surface_y = surface_y;
+  im.tip_y_start = tip0;
+  im.tip_y_target = target;
+  im.distance = dist;
+  st.meta["install"] = im;
   st.series.clear();
   record_install(w, L, surface_y, st);
   Phase ph;
@@ -288,13 +299,12 @@ std::vector<PileForces> end_install(World& w, const PileLayout& L, StageState& s
   st.meta["install"]["final"] = fin;
   // The plug: IFR over the last diameter of driving (the last rows' own IFR is one row's noise).
   const std::vector<double>& depth = series(st, "depth");
-  json plug = json::array();
+  std::vector<PlugRecord> plug;
   for (std::size_t i = 0; i < L.pipes.size(); ++i) {
     const std::vector<double>& pl = series(st, prefix(L.pipes[i].pile) + "plug_length");
     const std::size_t last = depth.size() - 1;
     const double ifr = ifr_over_last(depth, pl, L.diameter), plr = plr_at(depth, pl, last);
-    plug.push_back({{"pile", L.pipes[i].pile}, {"role", to_string(L.pipes[i].role)}, {"plug_length", pl[last]},
-                    {"depth", depth[last]}, {"ifr_last_D", ifr}, {"plr", plr}, {"mode", plug_mode(ifr)}});
+    plug.push_back({L.pipes[i].pile, to_string(L.pipes[i].role), pl[last], depth[last], ifr, plr, plug_mode(ifr)});
   }
   st.meta["install"]["plug"] = plug;
   return f;
@@ -305,31 +315,35 @@ namespace {
 void far_field(World& w, const PileLayout& L, StageState& st, const char* stage, double distance) {
   if (!(distance > 0)) return;
   const FarFieldResult r = freeze_far_field(w, L, distance);
-  st.meta["far_field"][stage] = {{"distance", distance}, {"frozen", r.frozen}, {"box", {r.x0, r.x1, r.y0}}};
+  st.meta["far_field"][stage] = FarFieldMeta{distance, r.frozen, r.x0, r.x1, r.y0};
+}
+
+// This stage's far-field section, if it froze one.
+std::optional<FarFieldMeta> far_field_of(const StageState& st, const std::string& stage) {
+  if (!st.meta.contains("far_field") || !st.meta["far_field"].contains(stage)) return std::nullopt;
+  return st.meta["far_field"][stage].get<FarFieldMeta>();
 }
 }  // namespace
 
 int far_field_frozen(const StageState& st, const std::string& stage) {
-  if (!st.meta.contains("far_field") || !st.meta["far_field"].contains(stage)) return 0;
-  return st.meta["far_field"][stage]["frozen"].get<int>();
+  const auto f = far_field_of(st, stage);
+  return f ? f->frozen : 0;
 }
 
 std::string far_field_note(const StageState& st, const std::string& stage) {
-  if (!st.meta.contains("far_field") || !st.meta["far_field"].contains(stage)) return "";
-  const json& f = st.meta["far_field"][stage];
-  return "far field: " + std::to_string(f["frozen"].get<int>()) + " soil bodies farther than " +
-         num(f["distance"].get<double>()) + " m from the pile row frozen (numerics.freeze_far_field)";
+  const auto f = far_field_of(st, stage);
+  if (!f) return "";
+  return "far field: " + std::to_string(f->frozen) + " soil bodies farther than " + num(f->distance) +
+         " m from the pile row frozen (numerics.freeze_far_field)";
 }
 
 Phase begin_cure(World& w, const PileLayout& L, StageState& st, const CureSpec& spec, double freeze_far_field) {
   w.params.dt = spec.dt;
   if (spec.plug == "frozen") {
     const FreezeResult fr = freeze_plug(w, L, spec.plug_height);
-    json bodies = json::array();
-    for (const auto& v : fr.bodies) bodies.push_back(v);
-    st.meta["plug"] = {{"frozen", true}, {"height", spec.plug_height}, {"total", fr.total}, {"bodies", bodies}};
+    st.meta["plug"] = PlugMeta{true, spec.plug_height, fr.total, fr.bodies};
   } else if (spec.plug == "open") {
-    st.meta["plug"] = {{"frozen", false}, {"total", 0}};
+    st.meta["plug"] = PlugMeta{};
   } else {
     throw InputError("scene", "cure.plug", "\"open\" or \"frozen\"", spec.plug);
   }
@@ -356,7 +370,7 @@ Phase begin_cure(World& w, const PileLayout& L, StageState& st, const CureSpec& 
 CureSummary end_cure(const World& w, const PileLayout& L, StageState& st) {
   CureSummary s;
   s.final = measure_all(w, L);
-  s.frozen = st.meta.contains("plug") && st.meta["plug"].contains("total") ? st.meta["plug"]["total"].get<int>() : 0;
+  s.frozen = st.meta.contains("plug") ? st.meta["plug"].get<PlugMeta>().total : 0;
   const std::vector<double>& t = series(st, "time");
   const std::vector<double>& rp = series(st, prefix(L.pipes[L.reported].pile) + "R_p");
   const std::size_t n = t.size();

@@ -4,3 +4,4 @@
 #include "core/model/pile_layout.hpp"
 #include "core/measure/pile_forces.hpp"
 #include "core/phases/pile_phases.hpp"
+#include "core/phases/stage_meta.hpp"
