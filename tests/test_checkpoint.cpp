@@ -72,17 +72,18 @@ void add_pile(World& w, double vy) {
   double top = 0;
   for (std::size_t b = 0; b < w.n_bodies(); ++b)
     for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k) {
-      const double x = w.bx[b] + w.bc[b] * w.elx[k] - w.bs[b] * w.ely[k];
-      if (std::fabs(x - 0.6) < 0.25) top = std::max(top, w.by[b] + w.bs[b] * w.elx[k] + w.bc[b] * w.ely[k] + w.el[k].r);
+      const double x = w.bx[b] + w.bc[b] * w.el_offset_x[k] - w.bs[b] * w.el_offset_y[k];
+      if (std::fabs(x - 0.6) < 0.25)
+        top = std::max(top, w.by[b] + w.bs[b] * w.el_offset_x[k] + w.bc[b] * w.el_offset_y[k] + w.el[k].r);
     }
   const int body = w.add_body(BodyKind::Kinematic, 0.6, top + 0.012 + 0.4, 0, 0, 0, {}, {}, {}, {});
   for (int side = 0; side < 2; ++side) {
     Segment s;
     s.body = body;
-    s.ax = side ? 0.15 : -0.15;
-    s.bx = s.ax;
-    s.ay = 0;
-    s.by = -0.4;
+    s.end_ax = side ? 0.15 : -0.15;
+    s.end_bx = s.end_ax;
+    s.end_ay = 0;
+    s.end_by = -0.4;
     s.half_t = 0.011;
     s.pile = 0;
     s.inner_left = side == 1;
@@ -169,8 +170,8 @@ bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
     for (int k = 0; k < a.belemn[x]; ++k) {
       const int ka = a.belem0[x] + k, kb = b.belem0[y] + k;
       // (The element copies of the body state, el[].x etc., are derived: the next step recomputes them.)
-      const double ea[] = {a.elx[ka], a.ely[ka], a.xref[ka], a.yref[ka], a.el[ka].r};
-      const double eb[] = {b.elx[kb], b.ely[kb], b.xref[kb], b.yref[kb], b.el[kb].r};
+      const double ea[] = {a.el_offset_x[ka], a.el_offset_y[ka], a.xref[ka], a.yref[ka], a.el[ka].r};
+      const double eb[] = {b.el_offset_x[kb], b.el_offset_y[kb], b.xref[kb], b.yref[kb], b.el[kb].r};
       if (a.eid[ka] != b.eid[kb] || std::memcmp(ea, eb, sizeof ea) != 0 || a.el[ka].mat != b.el[kb].mat ||
           a.el[ka].driven != b.el[kb].driven)
         return fail("element " + std::to_string(a.eid[ka]));
@@ -179,8 +180,9 @@ bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
   if (a.segs.size() != b.segs.size() || a.planes.size() != b.planes.size()) return fail("wall counts");
   for (std::size_t i = 0; i < a.segs.size(); ++i) {
     const Segment &s = a.segs[i], &t = b.segs[i];
-    const double da[] = {s.ax, s.ay, s.bx, s.by, s.half_t, a.seg_refx[i], a.seg_refy[i]};  // w*: derived
-    const double db[] = {t.ax, t.ay, t.bx, t.by, t.half_t, b.seg_refx[i], b.seg_refy[i]};
+    // world_*: derived, not stored
+    const double da[] = {s.end_ax, s.end_ay, s.end_bx, s.end_by, s.half_t, a.seg_refx[i], a.seg_refy[i]};
+    const double db[] = {t.end_ax, t.end_ay, t.end_bx, t.end_by, t.half_t, b.seg_refx[i], b.seg_refy[i]};
     if (s.id != t.id || s.body != t.body || s.mat != t.mat || s.pile != t.pile || s.tip_at_b != t.tip_at_b ||
         s.inner_left != t.inner_left || s.role_override != t.role_override || std::memcmp(da, db, sizeof da) != 0)
       return fail("segment " + std::to_string(i));

@@ -39,7 +39,7 @@ void add_moving_wall(World& w, double x, double ytop, double len, double vy) {
   const int body = w.add_body(BodyKind::Kinematic, x, ytop, 0, 0, 0, {}, {}, {}, {});
   Segment s;
   s.body = body;
-  s.ax = 0; s.ay = 0; s.bx = 0; s.by = -len;
+  s.end_ax = 0; s.end_ay = 0; s.end_bx = 0; s.end_by = -len;
   s.half_t = 0.011;
   s.mat = 0;
   s.pile = 0;
@@ -177,7 +177,7 @@ TEST(Energy, LedgerClosesForADiscGrazingAMovingWall) {
   add_disc(w, 0.0, 0.1, 0.05, 2640);
   const int wall = w.add_body(BodyKind::Kinematic, -1.0, 0.0, 0, 0, 0, {}, {}, {}, {});
   Segment s;
-  s.body = wall; s.ax = 0; s.ay = 0; s.bx = 2.0; s.by = 0; s.half_t = 0.011; s.mat = 0;
+  s.body = wall; s.end_ax = 0; s.end_ay = 0; s.end_bx = 2.0; s.end_by = 0; s.half_t = 0.011; s.mat = 0;
   w.add_segment(s);
   w.bvx[w.body_slot[wall]] = 3.0;   // the wall slides along itself
   w.bvy[w.body_slot[wall]] = 0.05;  // and closes in slowly: a shallow approach

@@ -254,7 +254,7 @@ TEST(ExtremeElastic, FrictionlessUndampedBedClosesItsLedgerAndStaysBounded) {
   w.params.dt = w.params.dt_safety * critical_dt(w).dt_crit;
   const int wall = w.add_body(BodyKind::Kinematic, 0.33, 1.3, 0, 0, 0, {}, {}, {}, {});
   Segment sg;
-  sg.body = wall; sg.ax = 0; sg.ay = 0; sg.bx = 0; sg.by = -0.3; sg.half_t = 0.011; sg.mat = 0;
+  sg.body = wall; sg.end_ax = 0; sg.end_ay = 0; sg.end_bx = 0; sg.end_by = -0.3; sg.half_t = 0.011; sg.mat = 0;
   w.add_segment(sg);
   w.bvy[w.body_slot[wall]] = -0.6 / (6000 * w.params.dt);
   prepare(w);

@@ -481,9 +481,9 @@ World fuzz_world() {
   for (int side = 0; side < 2; ++side) {
     Segment s;
     s.body = body;
-    s.ax = s.bx = side ? 0.1 : -0.1;
-    s.ay = 0;
-    s.by = -0.4;
+    s.end_ax = s.end_bx = side ? 0.1 : -0.1;
+    s.end_ay = 0;
+    s.end_by = -0.4;
     s.half_t = 0.011;
     s.tip_at_b = true;
     s.inner_left = side == 0;

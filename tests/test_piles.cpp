@@ -189,10 +189,10 @@ TEST(PileLayout, SinglePipeWallsAndIds) {
   const Segment& l = w.segs[p.seg_left];
   const Segment& r = w.segs[p.seg_right];
   // Outer faces D apart, inner faces D − 2t apart; cap bottoms at the tip level, cap tops at the top.
-  EXPECT_NEAR((r.wax + r.half_t) - (l.wax - l.half_t), s.diameter, 1e-12);
-  EXPECT_NEAR((r.wax - r.half_t) - (l.wax + l.half_t), s.diameter - 2 * s.wall_thickness, 1e-12);
-  EXPECT_NEAR(l.wby - l.half_t, 1.0, 1e-12);
-  EXPECT_NEAR(l.way + l.half_t, 1.0 + s.length, 1e-12);
+  EXPECT_NEAR((r.world_ax + r.half_t) - (l.world_ax - l.half_t), s.diameter, 1e-12);
+  EXPECT_NEAR((r.world_ax - r.half_t) - (l.world_ax + l.half_t), s.diameter - 2 * s.wall_thickness, 1e-12);
+  EXPECT_NEAR(l.world_by - l.half_t, 1.0, 1e-12);
+  EXPECT_NEAR(l.world_ay + l.half_t, 1.0 + s.length, 1e-12);
   EXPECT_NEAR(l.half_t, 0.5 * s.wall_thickness, 0);
   EXPECT_TRUE(l.inner_left);
   EXPECT_FALSE(r.inner_left);
@@ -235,11 +235,11 @@ TEST(PileLayout, ThreePileRowWithJoints) {
   // Clear gap between the left and centre pipes' outer faces, joint centred in it.
   const Segment& lr = w.segs[L.pipes[0].seg_right];
   const Segment& cl = w.segs[L.pipes[1].seg_left];
-  EXPECT_NEAR((cl.wax - cl.half_t) - (lr.wax + lr.half_t), s.gap, 1e-12);
+  EXPECT_NEAR((cl.world_ax - cl.half_t) - (lr.world_ax + lr.half_t), s.gap, 1e-12);
   const Segment& jl = w.segs[L.pipes[3].seg_left];
   const Segment& jr = w.segs[L.pipes[3].seg_right];
-  EXPECT_NEAR((jr.wax + jr.half_t) - (jl.wax - jl.half_t), s.joint_diameter, 1e-12);
-  EXPECT_NEAR(0.5 * (jl.wax + jr.wax), 0.5 * (lr.wax + cl.wax), 1e-12);
+  EXPECT_NEAR((jr.world_ax + jr.half_t) - (jl.world_ax - jl.half_t), s.joint_diameter, 1e-12);
+  EXPECT_NEAR(0.5 * (jl.world_ax + jr.world_ax), 0.5 * (lr.world_ax + cl.world_ax), 1e-12);
   for (const Pipe& p : L.pipes) EXPECT_DOUBLE_EQ(tip_level(w, p), 0.8);
 }
 
@@ -273,10 +273,10 @@ TEST(PileLayout, FivePileRowWithJoints) {
     // The clear gap between neighbours' outer faces, and the joint pipe centred in it.
     const Segment& a = w.segs[L.pipes[i].seg_right];
     const Segment& b = w.segs[L.pipes[i + 1].seg_left];
-    EXPECT_NEAR((b.wax - b.half_t) - (a.wax + a.half_t), 0.12, 1e-12) << i;
+    EXPECT_NEAR((b.world_ax - b.half_t) - (a.world_ax + a.half_t), 0.12, 1e-12) << i;
     const Segment& jl = w.segs[L.pipes[5 + i].seg_left];
     const Segment& jr = w.segs[L.pipes[5 + i].seg_right];
-    EXPECT_NEAR(0.5 * (jl.wax + jr.wax), 0.5 * (a.wax + b.wax), 1e-12) << i;
+    EXPECT_NEAR(0.5 * (jl.world_ax + jr.world_ax), 0.5 * (a.world_ax + b.world_ax), 1e-12) << i;
     EXPECT_EQ(w.bpile[w.body_slot[L.pipes[5 + i].body]], 5 + i);
   }
   for (const Pipe& p : L.pipes) EXPECT_DOUBLE_EQ(tip_level(w, p), 0.8);
@@ -889,8 +889,8 @@ TEST(PileElements, RowsBuiltAsSpecified) {
       EXPECT_EQ(w.ebody[e], slot);
       EXPECT_DOUBLE_EQ(w.el[e].r, 0.03);
       EXPECT_EQ(w.el[e].mat, kPile);
-      EXPECT_NEAR(w.elx[e], side == 0 ? -0.19 : 0.19, 1e-15);
-      EXPECT_NEAR(w.ely[e], 0.03 + 0.02 * i, 1e-12);
+      EXPECT_NEAR(w.el_offset_x[e], side == 0 ? -0.19 : 0.19, 1e-15);
+      EXPECT_NEAR(w.el_offset_y[e], 0.03 + 0.02 * i, 1e-12);
     }
   // Inside between the elements' inner sides; nothing above the pipe top.
   EXPECT_NEAR(p.inner_half_width(), 0.19 - 0.03, 1e-15);
@@ -1025,8 +1025,8 @@ TEST(PileCapsuleTip, BuiltAsSpecified) {
       const int e = w.elem_slot[(side == 0 ? p.elem_left : p.elem_right) + i];
       EXPECT_EQ(w.ebody[e], slot);
       EXPECT_DOUBLE_EQ(w.el[e].r, 0.03);
-      EXPECT_NEAR(w.elx[e], side == 0 ? -0.19 : 0.19, 1e-15);
-      EXPECT_NEAR(w.ely[e], 0.03 + 0.02 * i, 1e-15);
+      EXPECT_NEAR(w.el_offset_x[e], side == 0 ? -0.19 : 0.19, 1e-15);
+      EXPECT_NEAR(w.el_offset_y[e], 0.03 + 0.02 * i, 1e-15);
     }
   // A capsule of radius t/2 per wall on the same body, from t/2 below the pipe top down to the centre
   // of the upper tip element (0.05 m above the tip), where its end cap lies inside that element.
@@ -1035,9 +1035,9 @@ TEST(PileCapsuleTip, BuiltAsSpecified) {
     const Segment& sg = w.segs[sid];
     EXPECT_EQ(sg.body, p.body);
     EXPECT_DOUBLE_EQ(sg.half_t, 0.01);
-    EXPECT_NEAR(sg.ay, 1.2 - 0.01, 1e-15);
-    EXPECT_NEAR(sg.by, 0.05, 1e-15);
-    EXPECT_NEAR(std::fabs(sg.ax), 0.19, 1e-15);
+    EXPECT_NEAR(sg.end_ay, 1.2 - 0.01, 1e-15);
+    EXPECT_NEAR(sg.end_by, 0.05, 1e-15);
+    EXPECT_NEAR(std::fabs(sg.end_ax), 0.19, 1e-15);
   }
   // The inside is the shaft's: between the plates' inner faces, D/2 − t from the axis.
   EXPECT_NEAR(p.inner_half_width(), 0.2 - 0.02, 1e-15);

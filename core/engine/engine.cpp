@@ -45,7 +45,7 @@ inline void rotate(double& c, double& s, double phi) {
 // registers: through std::vector members it reloads them after every store.
 struct BodyPass {
   double *x, *y, *th, *c, *s, *vx, *vy, *om, *fx, *fy, *tq;
-  const double *im, *iI, *elx, *ely, *xref, *yref;
+  const double *im, *iI, *el_offset_x, *el_offset_y, *xref, *yref;
   const BodyKind* kind;
   const std::int32_t *e0, *en, *adj_begin, *adj;
   ElemHot* el;
@@ -54,8 +54,8 @@ struct BodyPass {
   explicit BodyPass(World& w)
       : x(w.bx.data()), y(w.by.data()), th(w.bth.data()), c(w.bc.data()), s(w.bs.data()), vx(w.bvx.data()),
         vy(w.bvy.data()), om(w.bw.data()), fx(w.bfx.data()), fy(w.bfy.data()), tq(w.btq.data()),
-        im(w.binvm.data()), iI(w.binvI.data()), elx(w.elx.data()), ely(w.ely.data()), xref(w.xref.data()),
-        yref(w.yref.data()), kind(w.bkind.data()), e0(w.belem0.data()), en(w.belemn.data()),
+        im(w.binvm.data()), iI(w.binvI.data()), el_offset_x(w.el_offset_x.data()), el_offset_y(w.el_offset_y.data()),
+        xref(w.xref.data()), yref(w.yref.data()), kind(w.bkind.data()), e0(w.belem0.data()), en(w.belemn.data()),
         adj_begin(w.adj_begin.data()), adj(w.adj.data()), el(w.el.data()), F(w.cforce.data()), dt(w.params.dt),
         h(0.5 * w.params.dt), gx(w.params.gx), gy(w.params.gy) {}
 };
@@ -67,7 +67,7 @@ inline double place_elements(const BodyPass& P, std::int64_t b, double x, double
                              double vy, double om) {
   double dmax2 = 0;
   for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
-    const double ox = P.elx[k], oy = P.ely[k];
+    const double ox = P.el_offset_x[k], oy = P.el_offset_y[k];
     const double rx = c * ox - s * oy, ry = s * ox + c * oy;
     const double ex = x + rx, ey = y + ry;
     ElemHot& e = P.el[k];
@@ -126,8 +126,8 @@ void after_drift(World& w, double dmax2) {
   w.seg_ref_disp += vk * w.params.dt;
   for (Segment& sg : w.segs) {
     const int b = w.body_slot[sg.body];
-    sg.wax = w.bx[b] + sg.ax; sg.way = w.by[b] + sg.ay;
-    sg.wbx = w.bx[b] + sg.bx; sg.wby = w.by[b] + sg.by;
+    sg.world_ax = w.bx[b] + sg.end_ax; sg.world_ay = w.by[b] + sg.end_ay;
+    sg.world_bx = w.bx[b] + sg.end_bx; sg.world_by = w.by[b] + sg.end_by;
   }
   const double dmax = std::sqrt(dmax2);
   if (!w.list_valid || dmax + std::max(dmax, w.seg_ref_disp) > w.params.skin) {
@@ -222,11 +222,11 @@ int element_segment_forces(World& w, double dt_hist) {
     Contact& c = C[q];
     const ElemHot& ea = E[c.a];
     const Segment& sg = S[c.b];
-    const double ex = sg.wbx - sg.wax, ey = sg.wby - sg.way;
+    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
     const double l2 = ex * ex + ey * ey;
-    double u = l2 > 0 ? ((ea.x - sg.wax) * ex + (ea.y - sg.way) * ey) / l2 : 0.0;
+    double u = l2 > 0 ? ((ea.x - sg.world_ax) * ex + (ea.y - sg.world_ay) * ey) / l2 : 0.0;
     u = std::clamp(u, 0.0, 1.0);
-    const double dx = sg.wax + u * ex - ea.x, dy = sg.way + u * ey - ea.y;
+    const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y;
     const double rs = ea.r + sg.half_t;
     const double d2 = dx * dx + dy * dy;
     if (d2 >= rs * rs || !(d2 > 0)) {
@@ -409,7 +409,7 @@ CriticalStep critical_dt(const World& w) {
     if (w.bkind[b] != BodyKind::Dynamic) continue;
     double rho = 0;
     for (int k = w.belem0[b]; k < w.belem0[b] + w.belemn[b]; ++k)
-      rho = std::max(rho, std::hypot(w.elx[k], w.ely[k]) + w.el[k].r);
+      rho = std::max(rho, std::hypot(w.el_offset_x[k], w.el_offset_y[k]) + w.el[k].r);
     const double om = std::sqrt(2 * out.k_max * (1 / w.bm[b] + rho * rho / w.bI[b]));
     if (om > omega_max) { omega_max = om; out.body = w.bid[b]; }
   }
@@ -527,17 +527,17 @@ ContactGeometry contact_geometry(const World& w, std::size_t k) {
     g.nx = dx / d; g.ny = dy / d;
   } else if (k < w.n_cc + w.n_cs) {
     const Segment& sg = w.segs[c.b];
-    const double ex = sg.wbx - sg.wax, ey = sg.wby - sg.way, l2 = ex * ex + ey * ey;
-    const double ur = l2 > 0 ? ((ea.x - sg.wax) * ex + (ea.y - sg.way) * ey) / l2 : 0.0;
+    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay, l2 = ex * ex + ey * ey;
+    const double ur = l2 > 0 ? ((ea.x - sg.world_ax) * ex + (ea.y - sg.world_ay) * ey) / l2 : 0.0;
     const double u = std::clamp(ur, 0.0, 1.0);
-    const double dx = sg.wax + u * ex - ea.x, dy = sg.way + u * ey - ea.y, d = std::hypot(dx, dy);
+    const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y, d = std::hypot(dx, dy);
     g.overlap = ea.r + sg.half_t - d;
     if (g.overlap <= 0 || !(d > 0)) return g;
     g.nx = dx / d; g.ny = dy / d;
     if (sg.role_override != WallRole::Other) g.role = sg.role_override;
     else if ((sg.tip_at_b && ur >= 1.0) || (!sg.tip_at_b && ur <= 0.0)) g.role = WallRole::Tip;
     else {
-      const double side = ex * (ea.y - sg.way) - ey * (ea.x - sg.wax);  // > 0: element left of a→b
+      const double side = ex * (ea.y - sg.world_ay) - ey * (ea.x - sg.world_ax);  // > 0: element left of a→b
       g.role = ((side > 0) == sg.inner_left) ? WallRole::InnerFace : WallRole::OuterFace;
     }
   } else {

@@ -106,7 +106,8 @@ void segment_candidates(const World& w, const std::vector<double>& xs, const std
   for (std::size_t s = 0; s < w.segs.size(); ++s) {
     const Segment& sg = w.segs[s];
     const std::int32_t owner = w.body_slot[sg.body];
-    const double ax = sg.ax + segdx[s], ay = sg.ay + segdy[s], bx = sg.bx + segdx[s], by = sg.by + segdy[s];
+    const double ax = sg.end_ax + segdx[s], ay = sg.end_ay + segdy[s];
+    const double bx = sg.end_bx + segdx[s], by = sg.end_by + segdy[s];
     const double grow = sg.half_t + rmax + skin;
     const int x0 = g.cx(std::min(ax, bx) - grow), x1 = g.cx(std::max(ax, bx) + grow);
     const int y0 = g.cy(std::min(ay, by) - grow), y1 = g.cy(std::max(ay, by) + grow);
@@ -287,7 +288,7 @@ void resort_bodies(World& w) {
     e0[i] = static_cast<std::int32_t>(el2.size());
     for (int k = W.belem0[ob]; k < W.belem0[ob] + W.belemn[ob]; ++k) {
       old_to_new_elem[k] = static_cast<std::int32_t>(el2.size());
-      el2.push_back(W.el[k]); lx2.push_back(W.elx[k]); ly2.push_back(W.ely[k]);
+      el2.push_back(W.el[k]); lx2.push_back(W.el_offset_x[k]); ly2.push_back(W.el_offset_y[k]);
       xr2.push_back(W.xref[k]); yr2.push_back(W.yref[k]);
       eid2.push_back(W.eid[k]); eb2.push_back(static_cast<std::int32_t>(i));
     }
@@ -296,7 +297,7 @@ void resort_bodies(World& w) {
   permute(W.bvx); permute(W.bvy); permute(W.bw); permute(W.bfx); permute(W.bfy); permute(W.btq);
   permute(W.bm); permute(W.bI); permute(W.binvm); permute(W.binvI); permute(W.bkind); permute(W.bid); permute(W.belemn); permute(W.bpile);
   W.belem0 = std::move(e0);
-  W.el = std::move(el2); W.elx = std::move(lx2); W.ely = std::move(ly2);
+  W.el = std::move(el2); W.el_offset_x = std::move(lx2); W.el_offset_y = std::move(ly2);
   W.xref = std::move(xr2); W.yref = std::move(yr2); W.eid = std::move(eid2); W.ebody = std::move(eb2);
   for (std::size_t i = 0; i < nb; ++i) W.body_slot[W.bid[i]] = static_cast<std::int32_t>(i);
   for (std::size_t k = 0; k < W.el.size(); ++k) W.elem_slot[W.eid[k]] = static_cast<std::int32_t>(k);
@@ -377,8 +378,9 @@ std::vector<std::uint64_t> brute_force_touching(const World& w) {
     if (w.el[i].driven) continue;
     for (const Segment& s : w.segs) {
       if (w.ebody[i] == w.body_slot[s.body]) continue;
-      const double u = seg_param(s.wax, s.way, s.wbx, s.wby, w.el[i].x, w.el[i].y);
-      const double qx = s.wax + u * (s.wbx - s.wax) - w.el[i].x, qy = s.way + u * (s.wby - s.way) - w.el[i].y;
+      const double u = seg_param(s.world_ax, s.world_ay, s.world_bx, s.world_by, w.el[i].x, w.el[i].y);
+      const double qx = s.world_ax + u * (s.world_bx - s.world_ax) - w.el[i].x;
+      const double qy = s.world_ay + u * (s.world_by - s.world_ay) - w.el[i].y;
       const double rr = w.el[i].r + s.half_t;
       if (qx * qx + qy * qy < rr * rr) out.push_back(contact_key(w.eid[i], kSegmentIdBase + s.id));
     }

@@ -51,7 +51,7 @@ int World::add_body(BodyKind kind, double x, double y, double theta, double mass
     e.driven = kind == BodyKind::Dynamic ? 0 : 1;
     const int eidv = static_cast<int>(el.size());
     el.push_back(e);
-    elx.push_back(ox[k]); ely.push_back(oy[k]);
+    el_offset_x.push_back(ox[k]); el_offset_y.push_back(oy[k]);
     eid.push_back(eidv);
     ebody.push_back(id);
     elem_slot.push_back(eidv);
@@ -98,7 +98,7 @@ void World::sync_elements() {
     const double c = bc[b], s = bs[b];
     const bool driven = bkind[b] != BodyKind::Dynamic;
     for (int k = belem0[b], ke = belem0[b] + belemn[b]; k < ke; ++k) {
-      const double rx = c * elx[k] - s * ely[k], ry = s * elx[k] + c * ely[k];
+      const double rx = c * el_offset_x[k] - s * el_offset_y[k], ry = s * el_offset_x[k] + c * el_offset_y[k];
       ElemHot& e = el[k];
       e.x = bx[b] + rx; e.y = by[b] + ry;
       e.vx = bvx[b] - bw[b] * ry; e.vy = bvy[b] + bw[b] * rx;
@@ -109,8 +109,8 @@ void World::sync_elements() {
   }
   for (Segment& s : segs) {
     const int b = body_slot[s.body];
-    s.wax = bx[b] + s.ax; s.way = by[b] + s.ay;
-    s.wbx = bx[b] + s.bx; s.wby = by[b] + s.by;
+    s.world_ax = bx[b] + s.end_ax; s.world_ay = by[b] + s.end_ay;
+    s.world_bx = bx[b] + s.end_bx; s.world_by = by[b] + s.end_by;
   }
 }
 

@@ -46,7 +46,9 @@ struct alignas(64) ElemHot {
 static_assert(sizeof(ElemHot) == 64);
 
 // A thick wall segment: a capsule of radius half_t around the centre line a→b,
-// given in the owning body's frame (piles do not rotate, so frame = translation).
+// its ends (end_ax, end_ay) and (end_bx, end_by) given in the owning body's frame
+// (piles do not rotate, so frame = translation), and kept in the world frame as
+// world_a* and world_b*. Not to be confused with World::bx/by, a body's centroid.
 // Contacts with the end cap at `b` are the wall's tip when tip_at_b is set; the
 // two long sides are the inner and outer faces, the inner one lying to the left
 // of a→b when inner_left is set. Modelling a whole wall as one capsule (not a
@@ -54,15 +56,15 @@ static_assert(sizeof(ElemHot) == 64);
 struct Segment {
   std::int32_t id = 0;     // stable id
   std::int32_t body = 0;   // stable id of the owning (kinematic) body
-  double ax = 0, ay = 0, bx = 0, by = 0;  // centre line, body frame, m
+  double end_ax = 0, end_ay = 0, end_bx = 0, end_by = 0;  // centre line ends, body frame, m
   double half_t = 0;       // half the wall thickness, m
   std::int32_t mat = 0;
   std::int32_t pile = -1;  // pile index the resistances are booked to (-1: none)
   bool tip_at_b = true;
   bool inner_left = true;
   WallRole role_override = WallRole::Other;  // Other: role from the contact feature
-  // World position of the centre line, refreshed each step from the body.
-  double wax = 0, way = 0, wbx = 0, wby = 0;
+  // The centre line ends in the world frame, refreshed each step from the body, m.
+  double world_ax = 0, world_ay = 0, world_bx = 0, world_by = 0;
 };
 
 // An infinite plane wall (line in 2D) through (px,py) with unit normal (nx,ny)
@@ -166,7 +168,7 @@ class World {
 
   // ---- elements (slot order) ------------------------------------------------
   std::vector<ElemHot> el;
-  std::vector<double> elx, ely;       // offset in the body frame from the body centroid
+  std::vector<double> el_offset_x, el_offset_y;  // offset from the body centroid, body frame (el[k].x/y: world position)
   std::vector<std::int32_t> eid;      // stable id of each slot
   std::vector<std::int32_t> ebody;    // body slot of each element slot
   std::vector<std::int32_t> elem_slot;  // stable id -> slot

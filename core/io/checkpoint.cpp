@@ -131,8 +131,8 @@ void write_elements(const Group& m, const World& w, const std::vector<std::int32
   Group e = m.create_group("elements");
   e.write("id", gather_by<std::int32_t>(es, [&](int k) { return w.eid[k]; }));
   e.write("body", gather_by<std::int32_t>(es, [&](int k) { return w.bid[w.ebody[k]]; }));
-  e.write("ox", gather_by<double>(es, [&](int k) { return w.elx[k]; }));
-  e.write("oy", gather_by<double>(es, [&](int k) { return w.ely[k]; }));
+  e.write("ox", gather_by<double>(es, [&](int k) { return w.el_offset_x[k]; }));
+  e.write("oy", gather_by<double>(es, [&](int k) { return w.el_offset_y[k]; }));
   e.write("radius", gather_by<double>(es, [&](int k) { return w.el[k].r; }));
   e.write("material", gather_by<std::int32_t>(es, [&](int k) { return w.el[k].mat; }));
   e.write("xref", gather_by<double>(es, [&](int k) { return w.xref[k]; }));
@@ -149,11 +149,11 @@ void write_segments(const Group& m, const World& w) {
   for (std::size_t q = 0; q < ns; ++q) {
     const Segment& g = w.segs[q];
     sid[q] = g.id; sbody[q] = g.body; smat[q] = g.mat; spile[q] = g.pile;
-    ax[q] = g.ax; ay[q] = g.ay; bx[q] = g.bx; by[q] = g.by; ht[q] = g.half_t;
+    ax[q] = g.end_ax; ay[q] = g.end_ay; bx[q] = g.end_bx; by[q] = g.end_by; ht[q] = g.half_t;
     tip[q] = g.tip_at_b ? 1 : 0; inner[q] = g.inner_left ? 1 : 0; role[q] = static_cast<std::uint8_t>(g.role_override);
     const int ob = w.body_slot[g.body];
-    pts[4 * q] = w.bx[ob] + g.ax; pts[4 * q + 1] = w.by[ob] + g.ay;
-    pts[4 * q + 2] = w.bx[ob] + g.bx; pts[4 * q + 3] = w.by[ob] + g.by;
+    pts[4 * q] = w.bx[ob] + g.end_ax; pts[4 * q + 1] = w.by[ob] + g.end_ay;
+    pts[4 * q + 2] = w.bx[ob] + g.end_bx; pts[4 * q + 3] = w.by[ob] + g.end_by;
     cells[2 * q] = static_cast<std::int32_t>(2 * q); cells[2 * q + 1] = static_cast<std::int32_t>(2 * q + 1);
   }
   s.write("id", sid); s.write("body", sbody);
@@ -348,7 +348,7 @@ void read_bodies_and_elements(const Group& m, World& w) {
   if (eg[0] != total)
     bad(e, "id", "shape [" + std::to_string(total) + "]" + from_counts, "shape " + h5::shape_str(eg));
   const auto ebody_id = e.read<std::int32_t>("body", se);
-  w.elx = e.read<double>("ox", se); w.ely = e.read<double>("oy", se);
+  w.el_offset_x = e.read<double>("ox", se); w.el_offset_y = e.read<double>("oy", se);
   const auto r = e.read<double>("radius", se);
   const auto mat = e.read<std::int32_t>("material", se);
   check_material(e, "material", mat, w.n_mat);
@@ -402,7 +402,7 @@ void read_walls(const Group& m, World& w) {
     if (role[q] > 3) bad(s, "role_override", "a wall role 0..3", std::to_string(role[q]));
     Segment& g = w.segs[q];
     g.id = id[q]; g.body = body[q];
-    g.ax = ax[q]; g.ay = ay[q]; g.bx = bx[q]; g.by = by[q]; g.half_t = ht[q];
+    g.end_ax = ax[q]; g.end_ay = ay[q]; g.end_bx = bx[q]; g.end_by = by[q]; g.half_t = ht[q];
     g.mat = mat[q]; g.pile = pile[q];
     g.tip_at_b = tip[q] != 0; g.inner_left = inner[q] != 0;
     g.role_override = static_cast<WallRole>(role[q]);

@@ -53,7 +53,8 @@ void write_particles(const Group& root, const World& w, const Order& o) {
   for (std::size_t i = 0; i < ne; ++i) {
     const int k = o.elem_slots[i];
     const int b = w.ebody[k];
-    const double rx = w.bc[b] * w.elx[k] - w.bs[b] * w.ely[k], ry = w.bs[b] * w.elx[k] + w.bc[b] * w.ely[k];
+    const double rx = w.bc[b] * w.el_offset_x[k] - w.bs[b] * w.el_offset_y[k];
+    const double ry = w.bs[b] * w.el_offset_x[k] + w.bc[b] * w.el_offset_y[k];
     pos[2 * i] = w.bx[b] + rx;
     pos[2 * i + 1] = w.by[b] + ry;
     vel[2 * i] = w.bvx[b] - w.bw[b] * ry;

@@ -289,7 +289,8 @@ double median_particle_size(const World& w) {
     const int k0 = w.belem0[b], k1 = k0 + w.belemn[b];
     for (int i = k0; i < k1; ++i)
       for (int j = i; j < k1; ++j)
-        ext = std::max(ext, std::hypot(w.elx[i] - w.elx[j], w.ely[i] - w.ely[j]) + w.el[i].r + w.el[j].r);
+        ext = std::max(ext, std::hypot(w.el_offset_x[i] - w.el_offset_x[j], w.el_offset_y[i] - w.el_offset_y[j]) +
+                                w.el[i].r + w.el[j].r);
     sizes.push_back(ext);
   }
   if (sizes.empty()) return 0.0;

@@ -120,8 +120,8 @@ World without_bodies(const World& w, const std::vector<char>& drop) {
     std::vector<double> ox, oy, rr;
     std::vector<int> mm;
     for (int k = w.belem0[s]; k < w.belem0[s] + w.belemn[s]; ++k) {
-      ox.push_back(w.elx[k]);
-      oy.push_back(w.ely[k]);
+      ox.push_back(w.el_offset_x[k]);
+      oy.push_back(w.el_offset_y[k]);
       rr.push_back(w.el[k].r);
       mm.push_back(w.el[k].mat);
     }

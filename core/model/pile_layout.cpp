@@ -303,17 +303,18 @@ void add_piles(World& w, PileLayout& L, double tip_y) {
     for (int side = 0; side < 2; ++side) {
       Segment s;
       s.body = p.body;
-      s.ax = side == 0 ? -off : off;
-      s.bx = s.ax;
-      s.ay = p.length - ht;  // top end: the cap's highest point at the pipe top
-      s.by = bottom;         // bottom end: the cap's lowest point at the tip level (body y), or in the tip element
+      s.end_ax = side == 0 ? -off : off;
+      s.end_bx = s.end_ax;
+      s.end_ay = p.length - ht;  // top end: the cap's highest point at the pipe top
+      s.end_by = bottom;         // bottom end: the cap's lowest point at the tip level (body y), or in the tip element
       s.half_t = ht;
       s.mat = L.material;
       s.pile = p.pile;
       s.tip_at_b = true;
       // a→b points down (0, −1); "left of a→b" is then +x: the inner side of the left wall.
       s.inner_left = side == 0;
-      s.wax = p.x + s.ax; s.way = tip_y + s.ay; s.wbx = p.x + s.bx; s.wby = tip_y + s.by;
+      s.world_ax = p.x + s.end_ax; s.world_ay = tip_y + s.end_ay;
+      s.world_bx = p.x + s.end_bx; s.world_by = tip_y + s.end_by;
       const int id = w.add_segment(s);
       (side == 0 ? p.seg_left : p.seg_right) = id;
     }
@@ -523,8 +524,8 @@ FarFieldResult freeze_far_field(World& w, const PileLayout& L, double distance) 
     bool far = true;
     for (int k = w.belem0[b]; far && k < w.belem0[b] + w.belemn[b]; ++k) {
       // The element's centre from its body's pose (the elements' own copy may not be synced yet).
-      const double x = w.bx[b] + w.bc[b] * w.elx[k] - w.bs[b] * w.ely[k];
-      const double y = w.by[b] + w.bs[b] * w.elx[k] + w.bc[b] * w.ely[k];
+      const double x = w.bx[b] + w.bc[b] * w.el_offset_x[k] - w.bs[b] * w.el_offset_y[k];
+      const double y = w.by[b] + w.bs[b] * w.el_offset_x[k] + w.bc[b] * w.el_offset_y[k];
       const double dx = std::max({res.x0 - x, 0.0, x - res.x1});
       const double dy = std::max(res.y0 - y, 0.0);
       far = std::hypot(dx, dy) - w.el[k].r > distance;

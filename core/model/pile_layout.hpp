@@ -218,8 +218,8 @@ inline int pipe_of_body(const PileLayout& L, int id) {
 // copies at the origin), and the same expression the engine uses, so the same bits.
 inline void elem_xy(const World& w, int k, double& x, double& y) {
   const int b = w.ebody[k];
-  x = w.bx[b] + (w.bc[b] * w.elx[k] - w.bs[b] * w.ely[k]);
-  y = w.by[b] + (w.bs[b] * w.elx[k] + w.bc[b] * w.ely[k]);
+  x = w.bx[b] + (w.bc[b] * w.el_offset_x[k] - w.bs[b] * w.el_offset_y[k]);
+  y = w.by[b] + (w.bs[b] * w.el_offset_x[k] + w.bc[b] * w.el_offset_y[k]);
 }
 
 
