@@ -341,7 +341,11 @@ def report(a, R, table, timing):
             if best["reference"] == "1":
                 line = (f"Only the reference (**{best['variant']}**, {num(best['wall_time_s']):.1f} s) meets the "
                         "criteria on this bed.")
-            elif floor_rt is not None and not speed_only and abs(num(best["dR_t_vs_reference"])) < floor_rt:
+            elif (floor_rt is not None and not speed_only and first in ("deposit", "install")
+                  and abs(num(best["dR_t_vs_reference"])) < floor_rt):
+                # The replicates differ from the installation on: a knob that acts there or earlier is read
+                # against their spread. One that acts later (curing, loading) branches every variant from the
+                # same installed state, where that path's chaos is shared, not a difference.
                 line += f" Its change is within this bed's replicate spread ({floor_rt:.1%})."
         else:
             line = "No setting meets the criteria on this bed: the reference is the only safe choice measured."
