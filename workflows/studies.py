@@ -29,6 +29,7 @@ import csv
 import io
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -385,11 +386,16 @@ def report(a, R, table, timing):
     out += ["## Recommended settings", "", "| knob | cheapest setting that meets the criteria |", "|---|---|"]
     out += [f"| {n} | {line} |" for n, _, line in rec]
     out.append("")
-    tmp = f"{R.dir}/studies.md.tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(out))
-    os.replace(tmp, f"{R.dir}/studies.md")
+    write_replace(f"{R.dir}/studies.md", "\n".join(out))
     print(f"studies: report {R.dir}/studies.md, figures in {figs}/")
+
+
+def write_replace(path, text):
+    """The file under its name only once it is whole."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def t975(dof):
@@ -408,26 +414,25 @@ def pool_rows(per_seed):
             groups.setdefault((r["study"], r["variant"]), []).append((seed, r))
     out = {}
     for key, items in groups.items():
-        d = [num(r["dR_t_vs_reference"]) for _, r in items]
-        d = [x for x in d if x is not None]
-        rt = [num(r["R_t"]) for _, r in items if num(r["R_t"]) is not None]
-        wt = [num(r["wall_time_s"]) for _, r in items if num(r["wall_time_s"]) is not None]
-        err = [num(r["energy_err_rel"]) for _, r in items if num(r["energy_err_rel"]) is not None]
+        def col(name):
+            return [x for x in (num(r[name]) for _, r in items) if x is not None]
+
+        d, rt, wt, err = col("dR_t_vs_reference"), col("R_t"), col("wall_time_s"), col("energy_err_rel")
         n = len(d)
-        mean = sum(d) / n if n else None
-        sd = (sum((x - mean) ** 2 for x in d) / (n - 1)) ** 0.5 if n > 1 else None
+        mean = statistics.mean(d) if n else None
+        sd = statistics.stdev(d) if n > 1 else None
         half = t975(n - 1) * sd / n ** 0.5 if n > 1 else None
         first = items[0][1]
         out[key] = {
             "study": key[0], "variant": key[1], "value": first["value"], "reference": first["reference"],
-            "beds": len(items), "beds_with_R_t": len(rt), "seeds": " ".join(str(sd_) for sd_, _ in items),
+            "beds": len(items), "beds_with_R_t": len(rt), "seeds": " ".join(str(seed) for seed, _ in items),
             "stopped_beds": sum(1 for _, r in items if r["failed_runs"] not in ("0", "") or num(r["R_t"]) is None),
             "quasi_static_beds": sum(1 for _, r in items if r["quasi_static"] == "1"),
-            "R_t_mean": sum(rt) / len(rt) if rt else None,
-            "R_t_sd": (sum((x - sum(rt) / len(rt)) ** 2 for x in rt) / (len(rt) - 1)) ** 0.5 if len(rt) > 1 else None,
+            "R_t_mean": statistics.mean(rt) if rt else None,
+            "R_t_sd": statistics.stdev(rt) if len(rt) > 1 else None,
             "dR_t_mean": mean, "dR_t_sd": sd, "dR_t_ci_lo": None if half is None else mean - half,
             "dR_t_ci_hi": None if half is None else mean + half,
-            "wall_time_s_mean": sum(wt) / len(wt) if wt else None,
+            "wall_time_s_mean": statistics.mean(wt) if wt else None,
             "energy_err_max": max(err) if err else None,
         }
     return out
@@ -461,13 +466,12 @@ def pooled_report(a, seeds, table):
     order = list(table)
     rows = sorted(pooled.values(), key=lambda r: (order.index(r["study"]) if r["study"] in order else len(order),
                                                   float(r["value"])))
-    tmp = f"{d}/studies.csv.tmp"
-    with open(tmp, "w") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        for r in rows:
-            w.writerow({c: ("" if r[c] is None else r[c]) for c in cols})
-    os.replace(tmp, f"{d}/studies.csv")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\r\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({c: ("" if r[c] is None else r[c]) for c in cols})
+    write_replace(f"{d}/studies.csv", buf.getvalue())
     n = len(seeds)
     out = [f"# Speed against accuracy over {n} beds — scale `{a.scale}`, seeds {' '.join(map(str, seeds))}", "",
            "Each bed runs the same studies (its own report: `" + f"{a.runs}/{a.scale}/seed<k>/studies/studies.md`). "
@@ -530,10 +534,7 @@ def pooled_report(a, seeds, table):
     out += ["## Recommended settings", "", "| knob | over the beds |", "|---|---|"]
     out += [f"| {n_} | {line} |" for n_, line in rec]
     out.append("")
-    tmp = f"{d}/studies.md.tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(out))
-    os.replace(tmp, f"{d}/studies.md")
+    write_replace(f"{d}/studies.md", "\n".join(out))
     print(f"studies: pooled report {d}/studies.md over {n} beds")
 
 

@@ -72,17 +72,13 @@ def bed_record(folder, variant=None):
     if not os.path.exists(index):
         return None
     db = sqlite3.connect(f"file:{index}?mode=ro", uri=True)
-    if variant:
-        t2 = {r["case_name"]: r for r in q(db, SENS_CASES)}
-        if any(c not in t2 for c in CASES):
-            return None
-        for c in CASES:
-            t2[c]["R_t_ratio"] = t2[c]["R_t"] / t2["single_open"]["R_t"]
-    else:
-        t2 = {r["case_name"]: r for r in q(db, "SELECT * FROM table2 ORDER BY bed_run_id DESC")}
+    t2 = {r["case_name"]: r for r in q(db, SENS_CASES if variant else "SELECT * FROM table2 ORDER BY bed_run_id DESC")}
     if any(c not in t2 for c in CASES):
         return None
-    rec = {"folder": folder, "cases": {}, "wall": {}}
+    if variant:
+        for c in CASES:
+            t2[c]["R_t_ratio"] = t2[c]["R_t"] / t2["single_open"]["R_t"]
+    rec = {"folder": folder, "cases": {}, "cost": {}}
     for c in CASES:
         r = t2[c]
         lm = {x["name"]: x["value"] for x in q(db, "SELECT name, value FROM metrics WHERE run_id = ?", (r["load_run_id"],))}
@@ -101,11 +97,9 @@ def bed_record(folder, variant=None):
         bed_db = sqlite3.connect(f"file:{os.path.join(folder, 'index.sqlite')}?mode=ro", uri=True)
         for r in q(bed_db, wall_sql):
             if r["stage"] in ("fit", "deposit"):
-                rec["wall"][f"{r['case_name']}/{r['stage']}"] = (r["wall_time_s"], r["steps"])
-                rec.setdefault("cost", {})[f"{r['case_name']}/{r['stage']}"] = r
+                rec["cost"][f"{r['case_name']}/{r['stage']}"] = r
     for r in q(db, wall_sql):
-        rec["wall"][f"{r['case_name']}/{r['stage']}"] = (r["wall_time_s"], r["steps"])
-        rec.setdefault("cost", {})[f"{r['case_name']}/{r['stage']}"] = r
+        rec["cost"][f"{r['case_name']}/{r['stage']}"] = r
     single = os.path.join(folder, "sens", variant, "loaded.h5") if variant else os.path.join(folder, "single_open", "loaded.h5")
     with h5py.File(single, "r") as f:
         rec["revision"] = f.attrs.get("git_revision", f.attrs.get("program_version", b"?"))
@@ -196,17 +190,18 @@ def main():
           f"{ci(paired('three_open', 'three_closed', 'ratio'))} | {'yes' if rc < ro else 'no'} |",
           f"| R_s of the closed centre pile above the open one (closed − open, kN/m) | 3,785 − 1,503 = 2,282 | "
           f"{1e-3 * (sc - so):+,.0f} | {ci(paired('three_closed', 'three_open', 'R_s'), 1e-3, 0)} | {'yes' if sc > so else 'no'} |", ""]
-    stages = list(dict.fromkeys(k for r in recs for k in r["wall"]))
+    stages = list(dict.fromkeys(k for r in recs for k in r["cost"]))
     L += ["## Wall time per stage (s; steps in brackets; a 2-core machine shared with other work)\n",
           "| case / stage | " + " | ".join(f"bed {i + 1}" for i in range(n)) + " |", "|---|" + "---|" * n]
     for k in stages:
         cells = []
         for r in recs:
-            ws, st = r["wall"].get(k, (None, None))
+            c = r["cost"].get(k, {})
+            ws, st = c.get("wall_time_s"), c.get("steps")
             cells.append("–" if ws is None else f"{ws:,.0f}" + (f" ({st:,})" if st is not None else ""))
         L.append(f"| {k} | " + " | ".join(cells) + " |")
     L.append("")
-    costed = [(k, r["cost"][k]) for r in recs[:1] for k in stages if r.get("cost", {}).get(k, {}).get("rss") is not None]
+    costed = [(k, recs[0]["cost"][k]) for k in stages if recs[0]["cost"].get(k, {}).get("rss") is not None]
     if costed:
         L += ["Where the first bed's time went (the engine's phases, share of the stage's wall time) and the peak "
               "resident memory of each stage:\n",

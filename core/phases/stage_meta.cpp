@@ -4,21 +4,6 @@ namespace pilebed {
 
 using nlohmann::json;
 
-void to_json(json& j, const PlugRecord& p) {
-  j = {{"pile", p.pile}, {"role", p.role}, {"plug_length", p.plug_length}, {"depth", p.depth},
-       {"ifr_last_D", p.ifr_last_D}, {"plr", p.plr}, {"mode", p.mode}};
-}
-
-void from_json(const json& j, PlugRecord& p) {
-  j.at("pile").get_to(p.pile);
-  j.at("role").get_to(p.role);
-  j.at("plug_length").get_to(p.plug_length);
-  j.at("depth").get_to(p.depth);
-  j.at("ifr_last_D").get_to(p.ifr_last_D);
-  j.at("plr").get_to(p.plr);
-  j.at("mode").get_to(p.mode);
-}
-
 void to_json(json& j, const InstallMeta& m) {
   j = {{"speed", m.speed}, {"speed_nominal", m.speed_nominal}, {"dt", m.dt}, {"steps", m.steps},
        {"start_step", m.start_step}, {"record_every_steps", m.record_every_steps}, {"surface_y", m.surface_y},

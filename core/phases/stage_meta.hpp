@@ -47,8 +47,8 @@ struct FarFieldMeta {
   double x0 = 0, x1 = 0, y0 = 0;  // the row's box the distance is measured from ("box": [x0, x1, y0])
 };
 
-void to_json(nlohmann::json& j, const PlugRecord& p);
-void from_json(const nlohmann::json& j, PlugRecord& p);
+// Every key always present: the library's member-wise conversion (a missing key: json::out_of_range naming it).
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(PlugRecord, pile, role, plug_length, depth, ifr_last_D, plr, mode)
 // Writes every key but "final" and, while it is empty, "plug": those sections' other writers keep theirs
 // (json::update of the section, not a replacement).
 void to_json(nlohmann::json& j, const InstallMeta& m);
