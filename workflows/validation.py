@@ -25,6 +25,7 @@ import os
 import shutil
 import sqlite3
 import sys
+import tempfile
 
 import h5py
 from scipy.stats import t as student_t
@@ -65,6 +66,35 @@ JOIN capacities k ON k.run_id = r.run_id AND k.kind = 'at_0.1D' AND k.role IN ('
 WHERE r.stage = 'load' AND r.status = 'ok'
   AND r.run_id = (SELECT MAX(r2.run_id) FROM runs r2 WHERE r2.case_id = r.case_id AND r2.stage = 'load' AND r2.status = 'ok')
 """
+
+
+def variant_figures(folder, variant, figdir):
+    """The pipeline's figures of a sensitivity variant's cases: its checkpoints are linked into the
+    pipeline's layout (bed.h5, single_open/, three/installed.h5, three_open/, three_closed/) in a
+    temporary folder, which the figure script reads as it reads a pipeline bed; PNG only here."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "figures"))
+    import figures
+    d = os.path.join(folder, "sens", variant)
+    links = {"bed.h5": os.path.join(folder, "bed.h5"), "three/installed.h5": os.path.join(d, "three", "installed.h5")}
+    for stage in ("installed", "cured", "loaded"):
+        links[f"single_open/{stage}.h5"] = os.path.join(d, f"{stage}.h5")
+    for c in ("three_open", "three_closed"):
+        for stage in ("cured", "loaded"):
+            links[f"{c}/{stage}.h5"] = os.path.join(d, c, f"{stage}.h5")
+    with tempfile.TemporaryDirectory() as tmp:
+        for rel, src in links.items():
+            os.makedirs(os.path.dirname(os.path.join(tmp, rel)), exist_ok=True)
+            os.symlink(os.path.abspath(src), os.path.join(tmp, rel))
+        work = os.path.join(tmp, "figures")
+        os.makedirs(work)
+        made = figures.make_all(tmp, None, work)
+        os.makedirs(figdir, exist_ok=True)
+        out = []
+        for title, png in made:
+            if png:
+                shutil.copy2(png, os.path.join(figdir, os.path.basename(png)))
+            out.append((title, os.path.join(figdir, os.path.basename(png)) if png else None))
+        return out
 
 
 def bed_record(folder, variant=None):
@@ -211,9 +241,15 @@ def main():
             share = lambda x: "–" if x is None else f"{x / w:.0%}"
             L.append(f"| {k} | {share(c['t_forces'])} | {share(c['t_integrate'])} | {share(c['t_neighbour'])} | {c['rss']:,.0f} |")
         L.append("")
+    fd = os.path.join(a.out, "figures")
     fig_src = os.path.join(recs[0]["folder"], "figures")
-    if os.path.isdir(fig_src) and not a.variant:
-        fd = os.path.join(a.out, "figures")
+    if a.variant:
+        made = variant_figures(recs[0]["folder"], a.variant, fd)
+        L.append(f"## Figures (first bed, variant `{a.variant}`)\n")
+        for title, png in made:
+            if png:
+                L.append(f"![{title}](figures/{os.path.basename(png)})\n")
+    elif os.path.isdir(fig_src):
         os.makedirs(fd, exist_ok=True)
         L.append("## Figures (first bed)\n")
         for name in sorted(os.listdir(fig_src)):
