@@ -19,6 +19,13 @@ and a pooled report (<runs>/<scale>/studies_pooled/) gives, per variant, the cha
 reference paired bed by bed, its mean and 95% interval over the beds, and the cheapest setting whose whole
 interval lies within the quasi-static criterion.
 
+    /usr/bin/python3 workflows/studies.py --scale paper --seed 1 --base-variant capsule_tip 'pile.wall_model=capsule_tip' \
+        --studies load_rate --cases single_open three_open three_closed
+
+branches instead from the cases that workflows/sensitivity.py ran on the bed as that variant (<bed>/sens/NAME/),
+as they are: the study-scale base case costs hours, and a sensitivity record already holds it. Its overrides go
+to every study stage; the studies write to <bed>/sens/NAME/studies/ and a copy of the variant's index there.
+
 A variant whose output exists is not run again; every stage runs with --resume. A variant that stops (the
 installation refusing 350 m/s, a guard) is a result, not an error: its row says why, and the studies go
 on. The report (<runs>/<scale>/studies/studies.md, one table and one figure of error against wall time per
@@ -29,6 +36,7 @@ import csv
 import io
 import json
 import os
+import sqlite3
 import statistics
 import subprocess
 import sys
@@ -105,13 +113,29 @@ def study_table(scene, limits):
     return t
 
 
+def bed_folder(a, seed):
+    return f"{a.runs}/{a.scale}" + (f"/seed{seed}" if seed else "")
+
+
+def study_index(a, seed):
+    """The index the studies of a bed write to: the bed's own, or with --base-variant a copy of the variant's."""
+    r = bed_folder(a, seed)
+    return f"{r}/sens/{a.base_variant[0]}/studies/index.sqlite" if a.base_variant else f"{r}/index.sqlite"
+
+
 class Runner:
     def __init__(self, a):
         self.a = a
-        self.r = f"{a.runs}/{a.scale}" + (f"/seed{a.seed}" if a.seed else "")
+        self.r = bed_folder(a, a.seed)
         self.scene = f"workflows/scales/{a.scale}.json"
-        self.index = f"{self.r}/index.sqlite"
-        self.dir = f"{self.r}/studies"
+        self.index = study_index(a, a.seed)
+        # With --base-variant the base case is the one workflows/sensitivity.py ran on this bed as that variant
+        # (its folder: the single pile at the top, the row's installation in three/, its cases beside it), used
+        # as it is; its overrides go to every stage of every study variant, and the studies write to a copy of
+        # its index (the sensitivity record's own index is left as it was).
+        self.base_dir = f"{self.r}/sens/{a.base_variant[0]}" if a.base_variant else None
+        self.base_sets = [x for x in a.base_variant[1].split(";") if x] if a.base_variant else []
+        self.dir = f"{self.base_dir}/studies" if self.base_dir else f"{self.r}/studies"
         os.makedirs(self.dir, exist_ok=True)
         self.log = f"{self.dir}/studies.log"
         self.last_line = ""
@@ -127,9 +151,29 @@ class Runner:
         self.last_line = next((x for x in reversed(p.stdout.splitlines()) if x.startswith("pilebed-")), "")
         return p.returncode
 
-    def base(self, targets):
-        """The base case's checkpoints, made (or found) by workflows/pipeline.mk."""
+    def ckpt(self, folder, stage):
+        """A base checkpoint: folder is a case or an installation folder (single_open, three, three_open, ...)."""
+        if not self.base_dir:
+            return f"{self.r}/{folder}/{stage}.h5"
+        return f"{self.base_dir}/{stage}.h5" if folder == "single_open" else f"{self.base_dir}/{folder}/{stage}.h5"
+
+    def base(self, cases):
+        """The base case's checkpoints, made (or found) by workflows/pipeline.mk; with --base-variant, found."""
         a = self.a
+        if self.base_dir:
+            missing = [self.ckpt(c, "loaded") for c in cases if not os.path.exists(self.ckpt(c, "loaded"))]
+            if missing:
+                sys.exit(f"studies: --base-variant: the variant's base case is not complete: expected {', '.join(missing)}")
+            if not os.path.exists(self.index):
+                # sqlite's online backup: the copy includes what the write-ahead log still holds.
+                src = sqlite3.connect(f"file:{self.base_dir}/index.sqlite?mode=ro", uri=True)
+                dst = sqlite3.connect(self.index + ".partial")
+                src.backup(dst)
+                dst.close()
+                src.close()
+                os.replace(self.index + ".partial", self.index)
+            return
+        targets = [self.ckpt(c, "loaded") for c in cases]
         cmd = ["make", "--no-print-directory", "-f", "workflows/pipeline.mk", f"SCALE={a.scale}", f"BUILD={a.build}",
                f"RUNS={a.runs}", f"THREADS={a.threads}"] + ([f"SEED={a.seed}"] if a.seed else []) + targets
         if self.sh(cmd) != 0:
@@ -147,6 +191,8 @@ class Runner:
             "--resume", "--study", tag["study"], "--variant", tag["variant"], "--study-value", repr(tag["value"])]
         if tag["reference"]:
             cmd.append("--study-reference")
+        for x in self.base_sets:
+            cmd += ["--set", x]
         if case:
             cmd += ["--case", case]
         if a.seed:
@@ -202,7 +248,7 @@ def studies_of_base(R, case, build):
 def run_studies(a):
     R = Runner(a)
     cases = a.cases
-    R.base([f"{R.r}/{c}/loaded.h5" for c in cases])
+    R.base(cases)
     table = studies_of_base(R, cases[0], a.build)
     names = a.studies or list(table)
     for n in names:
@@ -224,11 +270,11 @@ def run_studies(a):
             for c in cases:
                 layout, inst, cure_sets = CASES[c]
                 case_sets = [f"pile.layout={layout}"] + sets
-                installed = f"{R.r}/{inst}/installed.h5"
+                installed = R.ckpt(inst, "installed")
                 if ok and STAGES.index(first) <= STAGES.index("install"):
                     installed = f"{d}/{inst}/installed.h5"
                     ok = R.stage("install", bed, installed, case_sets, inst if inst in CASES else c, tag)
-                cured = f"{R.r}/{c}/cured.h5"
+                cured = R.ckpt(c, "cured")
                 if ok and STAGES.index(first) <= STAGES.index("cure"):
                     cured = f"{d}/{c}/cured.h5"
                     ok = R.stage("cure", installed, cured, case_sets + cure_sets, c, tag)
@@ -454,10 +500,10 @@ def pooled_report(a, seeds, table):
 
     per_seed = {}
     for k in seeds:
-        index = f"{a.runs}/{a.scale}/seed{k}/index.sqlite"
+        index = study_index(a, k)
         per_seed[k] = query(a.build, index, "studies") if os.path.exists(index) else []
     pooled = pool_rows(per_seed)
-    d = f"{a.runs}/{a.scale}/studies_pooled"
+    d = f"{a.runs}/{a.scale}/studies_pooled" + (f"_{a.base_variant[0]}" if a.base_variant else "")
     figs = f"{d}/figures"
     os.makedirs(figs, exist_ok=True)
     cols = ["study", "variant", "value", "reference", "beds", "seeds", "beds_with_R_t", "stopped_beds",
@@ -474,7 +520,7 @@ def pooled_report(a, seeds, table):
     write_replace(f"{d}/studies.csv", buf.getvalue())
     n = len(seeds)
     out = [f"# Speed against accuracy over {n} beds — scale `{a.scale}`, seeds {' '.join(map(str, seeds))}", "",
-           "Each bed runs the same studies (its own report: `" + f"{a.runs}/{a.scale}/seed<k>/studies/studies.md`). "
+           "Each bed runs the same studies (its own report: `" + os.path.dirname(study_index(a, "<k>")) + "/studies.md`). "
            "Here, per variant: R_t = R_p + R_s of the reported pile (kN/m, mean ± sample standard deviation over "
            "the beds); ΔR_t, the change against the reference taken on each bed against its own reference, then "
            "its mean and 95% Student interval over the beds; the mean wall time of the variant's own stages; the "
@@ -550,6 +596,9 @@ def main():
     ap.add_argument("--studies", nargs="*", default=None, help="the studies to run (default: every one)")
     ap.add_argument("--cases", nargs="+", default=["single_open"], choices=list(CASES),
                     help="cases of each variant (default: the single open pile; the row's cases add group ratios)")
+    ap.add_argument("--base-variant", nargs=2, default=None, metavar=("NAME", "SETS"),
+                    help="the base case is the one workflows/sensitivity.py ran on the bed as variant NAME with "
+                         "overrides SETS ('k=v;k=v'), used as it is (the overrides go to every study stage)")
     ap.add_argument("--report-only", action="store_true", help="rewrite the report from the index, run nothing")
     a = ap.parse_args()
     if a.cases[0] != "single_open":
