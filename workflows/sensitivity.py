@@ -89,9 +89,14 @@ def main():
     ap.add_argument("--cases", nargs="+", default=["single_open"], choices=list(CASES),
                     help="cases per variant (default: the single open pile); the row's cases give group ratios "
                          "(centre pile's R_p + R_s over the single pile's of the same variant and bed: list single_open first)")
+    ap.add_argument("--single-from", default=None, metavar="NAME",
+                    help="the ratios' single pile is that of variant NAME on the same bed (<bed>/sens/NAME/), for a "
+                         "variant that changes only what a single pile lacks (the joints): its own single is not run")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
-    if any(c != "single_open" for c in a.cases) and a.cases[0] != "single_open":
+    if a.single_from and "single_open" in a.cases:
+        ap.error("--single-from: the single pile comes from the other variant, so leave single_open out of --cases")
+    if not a.single_from and any(c != "single_open" for c in a.cases) and a.cases[0] != "single_open":
         ap.error("--cases: single_open must come first when the row's cases are asked for (the ratio's denominator)")
     scene = f"workflows/scales/{a.scale}.json"
     b = a.build
@@ -125,6 +130,13 @@ def main():
             timing = f"{d}/timing.json"
             wall = json.load(open(timing)) if os.path.exists(timing) else {}
             single = None
+            if a.single_from:
+                other = f"{bed_dir}/sens/{a.single_from}/loaded.h5"
+                if not os.path.exists(other):
+                    sys.exit(f"sensitivity: --single-from {a.single_from}: no single pile loaded at {other}")
+                om = meta(other)
+                op = om["load"]["summary"]["piles"][int(om["piles"]["reported"])]["at_0.1D"]
+                single = op["R_p"] + op["R_s"]
             for case in a.cases:
                 layout, frozen_plug = CASES[case]
 
