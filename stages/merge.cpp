@@ -5,6 +5,7 @@
 // transaction. Idempotent: a run the index already holds is not added again.
 //
 //   pilebed-merge --index runs/paper/index.sqlite RECORD...
+//   pilebed-merge --index old.sqlite        (no records: an existing index brought to this build's schema)
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -26,7 +27,9 @@ int main(int argc, char** argv) {
     std::string index_path;
     std::vector<std::string> records;
     app.add_option("--index", index_path, "the SQLite index to merge into (created when missing)")->required();
-    app.add_option("records", records, "record files (the --record of each stage job)")->required();
+    app.add_option("records", records,
+                   "record files (the --record of each stage job); none: the index is only opened for writing, "
+                   "which migrates an existing one to this build's schema");
     app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
     if (const int rc = parse_stage_cli(app, argc, argv); rc >= 0) return rc;
     // Into an existing index, the merge is one transaction: refused, it leaves the index as it was. A new

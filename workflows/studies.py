@@ -172,6 +172,9 @@ class Runner:
                 dst.close()
                 src.close()
                 os.replace(self.index + ".partial", self.index)
+                # An index written by an older build is brought to this build's schema (the studies' tables).
+                if self.sh([f"{a.build}/pilebed-merge", "--index", self.index]) != 0:
+                    sys.exit(f"studies: --base-variant: {self.index} could not be opened for writing (see {self.log})")
             return
         targets = [self.ckpt(c, "loaded") for c in cases]
         cmd = ["make", "--no-print-directory", "-f", "workflows/pipeline.mk", f"SCALE={a.scale}", f"BUILD={a.build}",
