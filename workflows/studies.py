@@ -88,8 +88,8 @@ def study_table(scene, limits):
                       "the longest hold", False),
         "load_rate": ("load", [(v, [f"load.rate={fmt_value(v)}"]) for v in rates], min(rates),
                       "the slowest loading", False),
-        "dt": ("install", [(f, [f"pile.dt={exact(f * limits['install'])}", f"cure.dt={exact(f * limits['cure'])}",
-                                f"load.dt={exact(f * limits['load'])}"]) for f in dt_f], min(dt_f),
+        "dt": ("install", [(f, [f"pile.dt={exact(f * (limits['install'] or 0))}", f"cure.dt={exact(f * (limits['cure'] or 0))}",
+                                f"load.dt={exact(f * (limits['load'] or 0))}"]) for f in dt_f], min(dt_f),
                "the smallest step (fraction of the largest the guard accepts)", False),
         # Finer grains are lighter: every step scales with the size (the critical step goes as √(m/k) ∝ size
         # in 2D), coarser ones keep the scale's.
@@ -210,14 +210,16 @@ class Runner:
         return False
 
 
-def metric(index, stage, case, name, build):
-    """A metric of the base case's newest ok run of a stage (and case)."""
+def metric(index, stage, case, name, build, required=True):
+    """A metric of the base case's newest ok run of a stage (and case); None when not required and absent."""
     sql = ("SELECT m.value FROM runs r JOIN metrics m ON m.run_id = r.run_id LEFT JOIN cases c ON c.case_id = r.case_id"
            f" WHERE r.stage = '{stage}' AND r.status = 'ok' AND m.name = '{name}'"
            + (f" AND c.name = '{case}'" if case else "") +
            " AND r.run_id NOT IN (SELECT run_id FROM study_runs) ORDER BY r.run_id DESC LIMIT 1")
     rows = query(build, index, "sql", sql)
     if not rows:
+        if not required:
+            return None
         sys.exit(f"studies: {index}: no metric {name} of a base {stage} run (run the base case with this build)")
     return float(rows[0]["value"])
 
@@ -244,8 +246,13 @@ def base_scene(index, case, build):
 def studies_of_base(R, case, build):
     """The study table for the base case this index holds: its scene and its stages' largest steps."""
     scene = base_scene(R.index, case, build)
-    limits = {s: metric(R.index, s, case, "dt_limit", build) for s in ["install", "cure", "load"]}
-    return study_table(scene, limits)
+    limits = {s: metric(R.index, s, case, "dt_limit", build, required=False) for s in ["install", "cure", "load"]}
+    table = study_table(scene, limits)
+    if any(v is None for v in limits.values()):
+        # A base case made by a build that did not record its stages' largest step (a --base-variant's).
+        print(f"studies: {R.index}: the base runs record no dt_limit, so the dt study is left out", flush=True)
+        table.pop("dt")
+    return table
 
 
 def run_studies(a):
