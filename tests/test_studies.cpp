@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "core/base/error.hpp"
 #include "core/io/index.hpp"
 #include "files.hpp"
@@ -307,4 +309,58 @@ TEST(WorkflowStudies, PooledOverTwoBedsFromEachBedsIndex) {
   EXPECT_EQ(rows, 4);
   std::error_code ec;
   fs::remove_all(runs, ec);
+}
+
+// A study branched from a sensitivity variant's cases (--base-variant), as the study scale needs: the
+// variant is run by workflows/sensitivity.py on a tiny bed, then the load-rate study branches from its cured
+// pile. The variant at the scale's own rate repeats the variant's loading, so its world must have the bits of
+// the variant's loaded pile; the studies write to their own copy of the variant's index, which keeps no study rows.
+TEST(WorkflowStudies, BranchedFromASensitivityVariantsCases) {
+  if (!fs::exists(fs::path(PILEBED_BINARY_DIR) / "pilebed-query") || !fs::exists("/usr/bin/python3"))
+    GTEST_SKIP() << "stage binaries or /usr/bin/python3 missing";
+  const fs::path runs = fs::temp_directory_path() / ("pilebed-basevariant-" + std::to_string(::getpid()));
+  fs::remove_all(runs);
+  const std::string common = " --scale tiny --build '" PILEBED_BINARY_DIR "' --runs '" + runs.string() + "'";
+  const std::string log = " >> '" + runs.string() + ".log' 2>&1";
+  const std::string sens = "cd '" PILEBED_SOURCE_DIR "' && OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/sensitivity.py"
+                           " --seeds 1 --variant ct 'pile.wall_model=capsule_tip' --threads 1 --out '" +
+                           (runs / "sens").string() + "'" + common + log;
+  ASSERT_EQ(std::system(sens.c_str()), 0) << "see " << runs << ".log";
+  const std::string st = "cd '" PILEBED_SOURCE_DIR "' && OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/studies.py"
+                         " --seed 1 --base-variant ct 'pile.wall_model=capsule_tip' --studies load_rate" + common + log;
+  ASSERT_EQ(std::system(st.c_str()), 0) << "see " << runs << ".log";
+
+  const fs::path variant = runs / "tiny" / "seed1" / "sens" / "ct";
+  std::ifstream sc(PILEBED_SOURCE_DIR "/workflows/scales/tiny.json");
+  const double rate = nlohmann::json::parse(sc)["load"]["rate"].get<double>();
+  Index ix((variant / "studies" / "index.sqlite").string(), Index::Mode::read_only);
+  const Table t = ix.query("SELECT variant, value, R_t FROM study_variants WHERE study = 'load_rate' ORDER BY value");
+  ASSERT_EQ(t.rows.size(), 4u);
+  std::string same;
+  for (std::size_t i = 0; i < t.rows.size(); ++i)
+    if (number(t, i, "value") == rate) same = cell(t, i, "variant");
+  ASSERT_FALSE(same.empty()) << "no variant at the scale's rate " << rate;
+
+  // The world of the repeated loading against the variant's own loaded pile, object by object.
+  auto world = [](const fs::path& file) {
+    std::map<std::string, std::string> out;
+    for (const auto& [obj, digest] : pilebed::testing::content_digests(file.string(), "/pilebed"))
+      if (obj.rfind("/pilebed/stage", 0) != 0) out[obj] = digest;
+    return out;
+  };
+  const auto base = world(variant / "loaded.h5");
+  EXPECT_GT(base.size(), 20u);
+  EXPECT_EQ(world(variant / "studies" / "load_rate" / same / "single_open" / "loaded.h5"), base);
+  // ... and one at another rate is another state.
+  const std::string other = cell(t, 0, "variant") == same ? cell(t, 1, "variant") : cell(t, 0, "variant");
+  EXPECT_NE(world(variant / "studies" / "load_rate" / other / "single_open" / "loaded.h5"), base);
+
+  // The variant's own index holds its three runs and none of the studies'.
+  Index orig((variant / "index.sqlite").string(), Index::Mode::read_only);
+  EXPECT_EQ(cell(orig.query("SELECT count(*) AS n FROM runs"), 0, "n"), "3");
+  EXPECT_EQ(cell(orig.query("SELECT count(*) AS n FROM study_runs"), 0, "n"), "0");
+  EXPECT_EQ(cell(ix.query("SELECT count(*) AS n FROM study_runs"), 0, "n"), "4");
+  std::error_code ec;
+  fs::remove_all(runs, ec);
+  fs::remove(runs.string() + ".log", ec);
 }
