@@ -84,92 +84,107 @@ double run_lammps(const std::string& script, long steps, int ranks) {
   return -1;
 }
 
+// What is timed: the bed, its options, the steps and the repeats per thread count.
+struct Setting {
+  std::string bed;
+  BenchBedOptions opt;
+  long steps = 0;
+  int repeats = 1;
+};
+
+// One thread count, `repeats` times: prints its line (median, min, max, final state) and the phase split of
+// the median run; returns the median rate and the final state (throws when a repeat ends in another state).
+std::pair<double, std::string> time_threads(const Setting& s, int t) {
+  std::vector<Run> runs;
+  for (int k = 0; k < s.repeats; ++k) runs.push_back(run_once(s.bed, s.opt, s.steps, t));
+  std::vector<double> r;
+  for (const Run& x : runs) {
+    r.push_back(static_cast<double>(x.elements) * s.steps / x.seconds);
+    if (x.state != runs.front().state)
+      throw Error("repeat " + std::to_string(&x - runs.data()) + " on " + std::to_string(t) +
+                  " thread(s) ended in another state (" + x.state + ", the first " + runs.front().state +
+                  "): the engine is not deterministic");
+  }
+  std::vector<std::size_t> order(r.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](std::size_t i, std::size_t j) { return r[i] < r[j]; });
+  const std::size_t mid = order[order.size() / 2];
+  const double med = r[mid];
+  const Run& m = runs[mid];
+  std::printf("pilebed %s threads=%d steps=%ld elements=%zu bodies=%zu contacts=%zu rebuilds=%ld element_steps_per_s=%.4g"
+              " (min %.4g, max %.4g over %d) state=%s\n",
+              s.opt.clumps ? "clumps" : "discs", t, s.steps, m.elements, m.bodies, m.contacts, m.rebuilds, med,
+              r[order.front()], r[order.back()], s.repeats, m.state.c_str());
+  const StepTimes& T = m.times;
+  const double tot = T.neighbour + T.forces + T.integrate + T.guards;
+  if (tot > 0)
+    std::printf("  phases (median run): forces %.0f%%, gather + kick + drift %.0f%%, neighbour list %.0f%%, guards %.0f%%\n",
+                100 * T.forces / tot, 100 * T.integrate / tot, 100 * T.neighbour / tot, 100 * T.guards / tot);
+  std::fflush(stdout);
+  return {med, m.state};
+}
+
+// The LAMMPS baseline on as many processes as each thread count, `repeats` times, and the ratios.
+void compare_with_lammps(const Setting& s, const std::vector<std::pair<int, double>>& rates, std::string script) {
+  if (std::system("command -v lmp >/dev/null 2>&1") != 0) {
+    std::printf("lammps: not installed (apt-get install -y lammps); no ratio\n");
+    return;
+  }
+  if (script.empty()) script = (std::filesystem::path(s.bed).parent_path() / "lammps_baseline.sh").string();
+  if (!std::filesystem::exists(script)) {
+    std::printf("lammps: baseline script %s not found; no ratio\n", script.c_str());
+    return;
+  }
+  for (auto [t, rate] : rates) {
+    std::vector<double> lr;
+    for (int k = 0; k < s.repeats; ++k)
+      if (const double x = run_lammps(script, s.steps, t); x > 0) lr.push_back(x);
+    if (lr.empty()) continue;
+    std::sort(lr.begin(), lr.end());
+    const double med = lr[lr.size() / 2];
+    std::printf("lammps discs ranks=%d steps=%ld element_steps_per_s=%.4g (min %.4g, max %.4g over %zu)\n", t, s.steps,
+                med, lr.front(), lr.back(), lr.size());
+    std::printf("ratio pilebed/lammps at %d %s: %.3f (pilebed %s %.4g, lammps discs %.4g element_steps_per_s%s)\n", t,
+                t == 1 ? "process" : "processes", rate / med, s.opt.clumps ? "clumps" : "discs", rate, med,
+                s.opt.clumps ? "; per element, against LAMMPS's disc bed" : "");
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"pilebed-bench: time the engine on the shared benchmark bed"};
-  std::string bed = "../shared/bench/bed47k.csv";
-  long steps = 2000;
+  Setting s;
+  s.bed = "../shared/bench/bed47k.csv";
+  s.steps = 2000;
   std::vector<int> threads{1};
-  int repeats = 1;
-  bool clumps = false, compare = false;
+  bool compare = false;
   std::string lammps_script;
-  app.add_option("--bed", bed, "bed CSV (x,y,r,vx,vy,omega)")->capture_default_str();
-  app.add_option("--steps", steps, "steps to time")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--bed", s.bed, "bed CSV (x,y,r,vx,vy,omega)")->capture_default_str();
+  app.add_option("--steps", s.steps, "steps to time")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--threads", threads, "thread counts to time (e.g. 1 2)")->capture_default_str();
-  app.add_option("--repeats", repeats, "runs per setting; the median is printed")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_flag("--clumps", clumps, "pair touching discs into ≈23,500 two-disc clumps");
+  app.add_option("--repeats", s.repeats, "runs per setting; the median is printed")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--clumps", s.opt.clumps, "pair touching discs into ≈23,500 two-disc clumps");
   app.add_flag("--compare-lammps", compare, "also run the LAMMPS baseline (if lmp is installed) and print ratios");
   app.add_option("--lammps-script", lammps_script, "baseline script (default: lammps_baseline.sh beside the bed)");
   app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
   if (const int rc = pilebed::parse_stage_cli(app, argc, argv); rc >= 0) return rc;
   try {
-    BenchBedOptions opt;
-    opt.clumps = clumps;
     std::vector<std::pair<int, double>> rates;
     std::string state0;
     for (int t : threads) {
-      std::vector<Run> runs;
-      for (int k = 0; k < repeats; ++k) runs.push_back(run_once(bed, opt, steps, t));
-      std::vector<double> r;
-      for (const Run& x : runs) {
-        r.push_back(static_cast<double>(x.elements) * steps / x.seconds);
-        if (x.state != runs.front().state)
-          throw Error("repeat " + std::to_string(&x - runs.data()) + " on " + std::to_string(t) +
-                      " thread(s) ended in another state (" + x.state + ", the first " + runs.front().state +
-                      "): the engine is not deterministic");
-      }
-      if (state0.empty()) state0 = runs.front().state;
-      if (runs.front().state != state0)
-        throw Error(std::to_string(t) + " thread(s) ended in another state (" + runs.front().state + ") than " +
+      const auto [rate, state] = time_threads(s, t);
+      if (state0.empty()) state0 = state;
+      if (state != state0)
+        throw Error(std::to_string(t) + " thread(s) ended in another state (" + state + ") than " +
                     std::to_string(threads.front()) + " (" + state0 + "): the bits depend on the thread count");
-      std::vector<std::size_t> order(r.size());
-      std::iota(order.begin(), order.end(), 0);
-      std::sort(order.begin(), order.end(), [&](std::size_t i, std::size_t j) { return r[i] < r[j]; });
-      const std::size_t mid = order[order.size() / 2];
-      const double med = r[mid];
-      const Run& m = runs[mid];
-      rates.emplace_back(t, med);
-      std::printf("pilebed %s threads=%d steps=%ld elements=%zu bodies=%zu contacts=%zu rebuilds=%ld element_steps_per_s=%.4g"
-                  " (min %.4g, max %.4g over %d) state=%s\n",
-                  clumps ? "clumps" : "discs", t, steps, m.elements, m.bodies, m.contacts, m.rebuilds, med,
-                  r[order.front()], r[order.back()], repeats, m.state.c_str());
-      const StepTimes& T = m.times;
-      const double tot = T.neighbour + T.forces + T.integrate + T.guards;
-      if (tot > 0)
-        std::printf("  phases (median run): forces %.0f%%, gather + kick + drift %.0f%%, neighbour list %.0f%%, guards %.0f%%\n",
-                    100 * T.forces / tot, 100 * T.integrate / tot, 100 * T.neighbour / tot, 100 * T.guards / tot);
-      std::fflush(stdout);
+      rates.emplace_back(t, rate);
     }
     if (threads.size() > 1) std::printf("bits: the same final state on every thread count (%s)\n", state0.c_str());
     if (rates.size() > 1)
       std::printf("speedup %d->%d threads: %.3f\n", rates.front().first, rates.back().first,
                   rates.back().second / rates.front().second);
-    if (compare) {
-      if (std::system("command -v lmp >/dev/null 2>&1") != 0) {
-        std::printf("lammps: not installed (apt-get install -y lammps); no ratio\n");
-        return kExitOk;
-      }
-      if (lammps_script.empty())
-        lammps_script = (std::filesystem::path(bed).parent_path() / "lammps_baseline.sh").string();
-      if (!std::filesystem::exists(lammps_script)) {
-        std::printf("lammps: baseline script %s not found; no ratio\n", lammps_script.c_str());
-        return kExitOk;
-      }
-      for (auto [t, rate] : rates) {
-        std::vector<double> lr;
-        for (int k = 0; k < repeats; ++k)
-          if (const double x = run_lammps(lammps_script, steps, t); x > 0) lr.push_back(x);
-        if (lr.empty()) continue;
-        std::sort(lr.begin(), lr.end());
-        const double med = lr[lr.size() / 2];
-        std::printf("lammps discs ranks=%d steps=%ld element_steps_per_s=%.4g (min %.4g, max %.4g over %zu)\n", t, steps,
-                    med, lr.front(), lr.back(), lr.size());
-        std::printf("ratio pilebed/lammps at %d %s: %.3f (pilebed %s %.4g, lammps discs %.4g element_steps_per_s%s)\n", t,
-                    t == 1 ? "process" : "processes", rate / med, clumps ? "clumps" : "discs", rate, med,
-                    clumps ? "; per element, against LAMMPS's disc bed" : "");
-      }
-    }
+    if (compare) compare_with_lammps(s, rates, lammps_script);
   } catch (const Error& e) {
     std::cerr << "pilebed-bench: " << e.what() << "\n";
     return kExitInput;

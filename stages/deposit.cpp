@@ -65,6 +65,57 @@ std::vector<Metric> bed_metrics(const BedReport& r) {
   return m;
 }
 
+// With --resume and a rolling checkpoint that belongs to this run: the world and deposition state to
+// continue from (true); otherwise false, logged.
+bool resume_from_rolling(StageRun& run, const StageOptions& opt, const std::string& rolling, const Provenance& prov,
+                         DepositResume& from) {
+  if (opt.resume && std::filesystem::exists(rolling)) {
+    Checkpoint c = read_checkpoint(rolling, "deposit", /*allow_partial=*/true);
+    check_rolling(rolling, c, prov);
+    from.world = std::move(c.world);
+    from.state = c.state.meta["deposit"];
+    run.log("resuming from " + rolling);
+    return true;
+  }
+  if (opt.resume) run.log("--resume: no rolling checkpoint " + rolling + ", starting from the beginning");
+  return false;
+}
+
+// The run log's lines, and with rolling checkpoints on, one after every lift (its writing time added to
+// checkpoint_s).
+DepositHooks deposit_hooks(StageRun& run, const Provenance& prov, const std::string& rolling, bool rolling_on,
+                           double& checkpoint_s) {
+  DepositHooks hooks;
+  hooks.log = [&run](const std::string& line) { run.log(line); };
+  if (rolling_on) {
+    hooks.lift_done = [&run, prov, rolling, &checkpoint_s](const World& w, const nlohmann::json& state) {
+      Provenance rp = prov;
+      rp.partial = true;
+      rp.created.clear();
+      StageState st;
+      st.meta["deposit"] = state;
+      const auto tc = std::chrono::steady_clock::now();
+      write_checkpoint(rolling, w, rp, st);
+      checkpoint_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - tc).count();
+      run.log("rolling checkpoint after lift " + std::to_string(state.value("lifts_done", 0)) + " -> " + rolling);
+    };
+  }
+  return hooks;
+}
+
+// Where the time went: the engine's step phases, the rolling checkpoints, the rest (placing grains,
+// settling checks) as other.
+PhaseTimes deposit_times(const World& w, double checkpoint_s, double total_s) {
+  PhaseTimes times;
+  times.neighbour = w.times.neighbour;
+  times.forces = w.times.forces;
+  times.integrate = w.times.integrate;
+  times.guards = w.times.guards;
+  times.checkpoint = checkpoint_s;
+  times.total = total_s;
+  return times;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -95,47 +146,15 @@ int main(int argc, char** argv) {
     const bool rolling_on = opt.checkpoint_seconds > 0 || opt.checkpoint_steps > 0;
 
     DepositResume from;
-    bool resumed = false;
-    if (opt.resume && std::filesystem::exists(rolling)) {
-      Checkpoint c = read_checkpoint(rolling, "deposit", /*allow_partial=*/true);
-      check_rolling(rolling, c, prov);
-      from.world = std::move(c.world);
-      from.state = c.state.meta["deposit"];
-      resumed = true;
-      run.log("resuming from " + rolling);
-    } else if (opt.resume) {
-      run.log("--resume: no rolling checkpoint " + rolling + ", starting from the beginning");
-    }
-
+    const bool resumed = resume_from_rolling(run, opt, rolling, prov, from);
     double checkpoint_s = 0;
-    DepositHooks hooks;
-    hooks.log = [&](const std::string& line) { run.log(line); };
-    if (rolling_on) {
-      hooks.lift_done = [&](const World& w, const nlohmann::json& state) {
-        Provenance rp = prov;
-        rp.partial = true;
-        rp.created.clear();
-        StageState st;
-        st.meta["deposit"] = state;
-        const auto tc = std::chrono::steady_clock::now();
-        write_checkpoint(rolling, w, rp, st);
-        checkpoint_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - tc).count();
-        run.log("rolling checkpoint after lift " + std::to_string(state.value("lifts_done", 0)) + " -> " + rolling);
-      };
-    }
+    const DepositHooks hooks = deposit_hooks(run, prov, rolling, rolling_on, checkpoint_s);
 
     BedReport report;
     const auto t0 = std::chrono::steady_clock::now();
     World w = deposit_bed(run.scene(), templates, run.seed(), &report, hooks, resumed ? &from : nullptr);
-    // Where the time went: the engine's step phases, the rolling checkpoints, the rest (placing grains,
-    // settling checks) as other.
-    PhaseTimes times;
-    times.neighbour = w.times.neighbour;
-    times.forces = w.times.forces;
-    times.integrate = w.times.integrate;
-    times.guards = w.times.guards;
-    times.checkpoint = checkpoint_s;
-    times.total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const PhaseTimes times =
+        deposit_times(w, checkpoint_s, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     run.log("where the time went: " + describe(times) + "; peak resident memory " + fmt("%.0f", peak_resident_mib()) +
             " MiB");
 

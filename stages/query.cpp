@@ -14,7 +14,7 @@
 
 namespace {
 
-using pilebed::Table;
+using namespace pilebed;
 
 Table::Cell text(const std::string& s) {
   return s.empty() ? Table::Cell{} : Table::Cell{s, false};
@@ -44,6 +44,74 @@ Table lineage_table(const std::vector<pilebed::RunRecord>& runs) {
   return t;
 }
 
+// The subcommands and their options, as parsed.
+struct QueryCli {
+  std::string index_path, format = "table";
+  std::string stage, case_name, status, study, statement;
+  std::int64_t run_id = 0;
+  bool ensemble = false;
+  CLI::App *runs = nullptr, *cases = nullptr, *lineage = nullptr, *table2 = nullptr, *ratios = nullptr,
+           *studies = nullptr, *sql = nullptr;
+};
+
+void add_options(CLI::App& app, QueryCli& q) {
+  app.add_option("--index", q.index_path, "SQLite results index to read (never created)")->required();
+  app.add_option("--format", q.format, "table (aligned, numbers rounded for reading) | csv | json (every digit)")
+      ->check(CLI::IsMember({"table", "csv", "json"}));
+  app.require_subcommand(0, 1);  // "none" is reported below, after an unknown word has been named
+  app.fallthrough();  // --index and --format may follow the subcommand
+
+  q.runs = app.add_subcommand("runs", "runs, oldest first");
+  q.runs->add_option("--stage", q.stage, "only this stage (fit, deposit, install, cure, load, or another name the index holds)");
+  q.runs->add_option("--case", q.case_name, "only this case (e.g. single_open)");
+  q.runs->add_option("--status", q.status, "only this status (running, ok, failed)");
+  q.cases = app.add_subcommand("cases", "cases with their number of runs");
+  q.lineage = app.add_subcommand("lineage", "a run and its ancestors, back to the root");
+  q.lineage->add_option("RUN_ID", q.run_id, "run id")->required();
+  const char* ensemble_help =
+      "over every bed of each scale instead of per bed: mean, sample standard deviation and the 95% confidence "
+      "interval of the mean (Student t over the beds)";
+  q.table2 = app.add_subcommand("table2", "the study's Table 2 per bed: R_p + R_s, R_p, R_s at 0.1 D, ratios");
+  q.table2->add_flag("--ensemble", q.ensemble, ensemble_help);
+  q.ratios = app.add_subcommand("ratios", "group-pile ratios per bed: three-pile centre over single pile");
+  q.ratios->add_flag("--ensemble", q.ensemble, std::string(ensemble_help) + "; open − closed paired per bed");
+  q.studies = app.add_subcommand(
+      "studies", "speed against accuracy: one row per variant of each study (its cost, its answer, its change "
+                 "against the study's reference and against halving and doubling, the quasi-static check)");
+  q.studies->add_option("--study", q.study, "only this study (e.g. load_rate)");
+  q.sql = app.add_subcommand("sql", "run one read-only SQL statement");
+  q.sql->add_option("STATEMENT", q.statement, "e.g. \"SELECT * FROM metrics\"")->required();
+}
+
+// The table the chosen subcommand asks for.
+Table run_query(const Index& index, const QueryCli& q) {
+  if (*q.runs) {
+    if (!q.stage.empty()) check_stage_name(q.stage, "--stage");
+    return index.query(
+        "SELECT r.run_id, r.stage, c.name AS case_name, c.scale, r.parent_run_id, r.status, r.started_at,"
+        " r.wall_time_s, r.steps, r.threads, r.output_path"
+        " FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id"
+        " WHERE (?1 = '' OR r.stage = ?1) AND (?2 = '' OR c.name = ?2) AND (?3 = '' OR r.status = ?3)"
+        " ORDER BY r.run_id",
+        {q.stage, q.case_name, q.status});
+  }
+  if (*q.cases)
+    return index.query(
+        "SELECT c.case_id, c.name AS case_name, c.scale, c.description, count(r.run_id) AS runs"
+        " FROM cases c LEFT JOIN runs r ON r.case_id = c.case_id GROUP BY c.case_id ORDER BY c.scale, " +
+        std::string(kTable2CaseOrder));
+  if (*q.lineage) return lineage_table(index.lineage(q.run_id));
+  if (*q.table2 && q.ensemble) return ensemble_table2(index);
+  if (*q.ratios && q.ensemble) return ensemble_ratios(index);
+  if (*q.table2)
+    return index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kTable2CaseOrder) + ", load_run_id");
+  if (*q.ratios) return index.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
+  if (*q.studies)
+    return index.query("SELECT * FROM study_variants WHERE (?1 = '' OR study = ?1) ORDER BY study, seed, value, variant",
+                       {q.study});
+  return index.query(q.statement);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -54,39 +122,8 @@ int main(int argc, char** argv) {
   app.failure_message([](const CLI::App*, const CLI::Error& e) {
     return "pilebed-query: " + std::string(e.what()) + " (see --help)\n";
   });
-  std::string index_path, format = "table";
-  app.add_option("--index", index_path, "SQLite results index to read (never created)")->required();
-  app.add_option("--format", format, "table (aligned, numbers rounded for reading) | csv | json (every digit)")
-      ->check(CLI::IsMember({"table", "csv", "json"}));
-  app.require_subcommand(0, 1);  // "none" is reported below, after an unknown word has been named
-  app.fallthrough();  // --index and --format may follow the subcommand
-
-  std::string stage, case_name, status;
-  auto* runs = app.add_subcommand("runs", "runs, oldest first");
-  runs->add_option("--stage", stage, "only this stage (fit, deposit, install, cure, load, or another name the index holds)");
-  runs->add_option("--case", case_name, "only this case (e.g. single_open)");
-  runs->add_option("--status", status, "only this status (running, ok, failed)");
-  auto* cases = app.add_subcommand("cases", "cases with their number of runs");
-  std::int64_t run_id = 0;
-  auto* lineage = app.add_subcommand("lineage", "a run and its ancestors, back to the root");
-  lineage->add_option("RUN_ID", run_id, "run id")->required();
-  bool ensemble = false;
-  const char* ensemble_help =
-      "over every bed of each scale instead of per bed: mean, sample standard deviation and the 95% confidence "
-      "interval of the mean (Student t over the beds)";
-  auto* table2 = app.add_subcommand("table2", "the study's Table 2 per bed: R_p + R_s, R_p, R_s at 0.1 D, ratios");
-  table2->add_flag("--ensemble", ensemble, ensemble_help);
-  auto* ratios = app.add_subcommand("ratios", "group-pile ratios per bed: three-pile centre over single pile");
-  ratios->add_flag("--ensemble", ensemble, std::string(ensemble_help) + "; open − closed paired per bed");
-  std::string study;
-  auto* studies = app.add_subcommand(
-      "studies", "speed against accuracy: one row per variant of each study (its cost, its answer, its change "
-                 "against the study's reference and against halving and doubling, the quasi-static check)");
-  studies->add_option("--study", study, "only this study (e.g. load_rate)");
-  std::string statement;
-  auto* sql = app.add_subcommand("sql", "run one read-only SQL statement");
-  sql->add_option("STATEMENT", statement, "e.g. \"SELECT * FROM metrics\"")->required();
-
+  QueryCli q;
+  add_options(app, q);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -99,40 +136,9 @@ int main(int argc, char** argv) {
 
   try {
     const TableFormat fmt =
-        format == "csv" ? TableFormat::csv : format == "json" ? TableFormat::json : TableFormat::aligned;
-    Index index(index_path, Index::Mode::read_only);
-    Table result;
-    if (*runs) {
-      if (!stage.empty()) check_stage_name(stage, "--stage");
-      result = index.query(
-          "SELECT r.run_id, r.stage, c.name AS case_name, c.scale, r.parent_run_id, r.status, r.started_at,"
-          " r.wall_time_s, r.steps, r.threads, r.output_path"
-          " FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id"
-          " WHERE (?1 = '' OR r.stage = ?1) AND (?2 = '' OR c.name = ?2) AND (?3 = '' OR r.status = ?3)"
-          " ORDER BY r.run_id",
-          {stage, case_name, status});
-    } else if (*cases) {
-      result = index.query(
-          "SELECT c.case_id, c.name AS case_name, c.scale, c.description, count(r.run_id) AS runs"
-          " FROM cases c LEFT JOIN runs r ON r.case_id = c.case_id GROUP BY c.case_id ORDER BY c.scale, " +
-          std::string(kTable2CaseOrder));
-    } else if (*lineage) {
-      result = lineage_table(index.lineage(run_id));
-    } else if (*table2 && ensemble) {
-      result = ensemble_table2(index);
-    } else if (*ratios && ensemble) {
-      result = ensemble_ratios(index);
-    } else if (*table2) {
-      result = index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kTable2CaseOrder) + ", load_run_id");
-    } else if (*ratios) {
-      result = index.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
-    } else if (*studies) {
-      result = index.query("SELECT * FROM study_variants WHERE (?1 = '' OR study = ?1) ORDER BY study, seed, value, variant",
-                           {study});
-    } else if (*sql) {
-      result = index.query(statement);
-    }
-    std::cout << format_table(result, fmt);
+        q.format == "csv" ? TableFormat::csv : q.format == "json" ? TableFormat::json : TableFormat::aligned;
+    const Index index(q.index_path, Index::Mode::read_only);
+    std::cout << format_table(run_query(index, q), fmt);
     return kExitOk;
   } catch (const InputError& e) {
     std::cerr << "pilebed-query: " << e.what() << "\n";

@@ -184,7 +184,7 @@ bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
     const double da[] = {s.end_ax, s.end_ay, s.end_bx, s.end_by, s.half_t, a.seg_refx[i], a.seg_refy[i]};
     const double db[] = {t.end_ax, t.end_ay, t.end_bx, t.end_by, t.half_t, b.seg_refx[i], b.seg_refy[i]};
     if (s.id != t.id || s.body != t.body || s.mat != t.mat || s.pile != t.pile || s.tip_at_b != t.tip_at_b ||
-        s.inner_left != t.inner_left || s.role_override != t.role_override || std::memcmp(da, db, sizeof da) != 0)
+        s.inner_left != t.inner_left || s.feature_override != t.feature_override || std::memcmp(da, db, sizeof da) != 0)
       return fail("segment " + std::to_string(i));
   }
   for (std::size_t i = 0; i < a.planes.size(); ++i) {

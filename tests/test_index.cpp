@@ -79,10 +79,10 @@ CaseRecord case_of(const std::string& name) { return {name, "tiny", ""}; }
 
 // A load run that finished ok with the given reported-pile capacity at 0.1 D.
 std::int64_t add_load(Index& ix, std::int64_t parent, const std::string& case_name, double r_p, double r_fi, double w,
-                      double r_fe, PileRole role) {
+                      double r_fe, PipeRole role) {
   const auto id = ix.begin_run(run_of(Stage::load, parent, case_of(case_name)));
   Capacity c;
-  c.pile_index = role == PileRole::single ? 0 : 1;
+  c.pile_index = role == PipeRole::Single ? 0 : 1;
   c.role = role;
   c.reported = true;
   c.kind = CapacityKind::at_0_1D;
@@ -93,10 +93,10 @@ std::int64_t add_load(Index& ix, std::int64_t parent, const std::string& case_na
   c.r_s_direct = r_fi + w;
   c.r_fe = r_fe;
   std::vector<Capacity> caps{c};
-  if (role == PileRole::centre) {  // neighbours must not be mistaken for the reported pile
+  if (role == PipeRole::Centre) {  // neighbours must not be mistaken for the reported pile
     Capacity left = c, right = c;
-    left.pile_index = 0, left.role = PileRole::left, left.reported = false, left.r_p *= 3;
-    right.pile_index = 2, right.role = PileRole::right, right.reported = false, right.r_p *= 5;
+    left.pile_index = 0, left.role = PipeRole::Left, left.reported = false, left.r_p *= 3;
+    right.pile_index = 2, right.role = PipeRole::Right, right.reported = false, right.r_p *= 5;
     caps.push_back(left);
     caps.push_back(right);
   }
@@ -314,6 +314,23 @@ TEST_F(IndexTest, CreatesAVersionedWalIndexOnce) {
 // ---------------------------------------------------------------------------------------------------
 // Round trips
 
+// A joint pipe is a pipe of the row but not a pile: a capacity booked to it is refused, naming the run and pile.
+TEST_F(IndexTest, CapacityOfAJointPipeIsRefused) {
+  Index ix(file());
+  const auto id = ix.begin_run(run_of(Stage::load, std::nullopt, CaseRecord{"three_open", "tiny", "row"}));
+  Capacity c;
+  c.pile_index = 4;
+  c.role = PipeRole::Joint;
+  try {
+    ix.add_capacities(id, {c});
+    FAIL() << "a joint's capacity was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("pile 4 has the role 'joint'"), std::string::npos) << e.what();
+  }
+  c.role = PipeRole::Right;
+  EXPECT_NO_THROW(ix.add_capacities(id, {c}));
+}
+
 TEST_F(IndexTest, InsertAndReadBack) {
   Index ix(file());
   RunRecord r = run_of(Stage::load, std::nullopt, CaseRecord{"single_open", "tiny", "open single pile"});
@@ -328,7 +345,7 @@ TEST_F(IndexTest, InsertAndReadBack) {
   ix.add_parameters(id, {{"dt", "1e-5", "s"}, {"rate", "0.3", "m/s"}});
   ix.add_metrics(id, {{"porosity", 0.21, "-"}, {"energy_err_rel", 1e-4, "-"}});
   Capacity c;
-  c.role = PileRole::single;
+  c.role = PipeRole::Single;
   c.reported = true;
   c.kind = CapacityKind::max;
   c.settlement_m = 0.08;
@@ -431,7 +448,7 @@ TEST_F(IndexTest, TheViewsReadTheReportedFlagNotTheRole) {
   const auto cure = ix.begin_run(run_of(Stage::cure, bed, case_of("row5_open")));
   const auto load = ix.begin_run(run_of(Stage::load, cure, case_of("row5_open")));
   std::vector<Capacity> caps;
-  const PileRole roles[] = {PileRole::left, PileRole::other, PileRole::centre, PileRole::other, PileRole::right};
+  const PipeRole roles[] = {PipeRole::Left, PipeRole::Other, PipeRole::Centre, PipeRole::Other, PipeRole::Right};
   for (int i = 0; i < 5; ++i) {
     Capacity c;
     c.pile_index = i;
@@ -522,21 +539,21 @@ TEST_F(IndexTest, Table2AndGroupRatiosCompareWithinOneBed) {
   };
   // bed 1: R_p, R_fi, W, R_fe in N/m
   add_load(ix, branch(bed1, "single_open", "single_open"), "single_open", 1.0e7, 1.0e6, 1.0e6, 7.0e5,
-           PileRole::single);  // superseded by the rerun below
+           PipeRole::Single);  // superseded by the rerun below
   const auto s1 = add_load(ix, branch(bed1, "single_open", "single_open"), "single_open", 25504e3, 2000e3, 870e3,
-                           500e3, PileRole::single);
+                           500e3, PipeRole::Single);
   const auto three_cure = branch(bed1, "three_open", "three_open");
-  const auto o1 = add_load(ix, three_cure, "three_open", 21360e3, 1000e3, 503e3, 300e3, PileRole::centre);
+  const auto o1 = add_load(ix, three_cure, "three_open", 21360e3, 1000e3, 503e3, 300e3, PipeRole::Centre);
   // the closed case branches off the open row's installation
   const auto closed_cure =
       ix.begin_run(run_of(Stage::cure, ix.lineage(three_cure)[1].run_id, case_of("three_closed")));
-  const auto c1 = add_load(ix, closed_cure, "three_closed", 15400e3, 3000e3, 785e3, 200e3, PileRole::centre);
+  const auto c1 = add_load(ix, closed_cure, "three_closed", 15400e3, 3000e3, 785e3, 200e3, PipeRole::Centre);
   const auto failed = ix.begin_run(run_of(Stage::load, closed_cure, case_of("three_closed")));
   ix.finish_run(failed, RunStatus::failed);
   // bed 2: a different single pile, and a three_open row
   const auto s2 = add_load(ix, branch(bed2, "single_open", "single_open"), "single_open", 2e7, 1e6, 1e6, 0,
-                           PileRole::single);
-  const auto o2 = add_load(ix, branch(bed2, "three_open", "three_open"), "three_open", 1e7, 1e6, 0, 0, PileRole::centre);
+                           PipeRole::Single);
+  const auto o2 = add_load(ix, branch(bed2, "three_open", "three_open"), "three_open", 1e7, 1e6, 0, 0, PipeRole::Centre);
 
   const Table t = ix.query("SELECT * FROM table2 ORDER BY bed_run_id, load_run_id");
   ASSERT_EQ(t.rows.size(), 5u);
@@ -610,10 +627,10 @@ TEST_F(IndexTest, EnsembleViewsPoolBedsOfOneScale) {
       return ix.begin_run(run_of(Stage::cure, ins, case_of(cure_case)));
     };
     // R_s = R_fi + W = 2e6 on every pile, R_fe 1e6 on the single pile only
-    add_load(ix, branch("single_open", "single_open"), "single_open", single_rp[k], 1.5e6, 0.5e6, 1e6, PileRole::single);
-    add_load(ix, branch("three_open", "three_open"), "three_open", open_rp[k], 1.5e6, 0.5e6, 0, PileRole::centre);
+    add_load(ix, branch("single_open", "single_open"), "single_open", single_rp[k], 1.5e6, 0.5e6, 1e6, PipeRole::Single);
+    add_load(ix, branch("three_open", "three_open"), "three_open", open_rp[k], 1.5e6, 0.5e6, 0, PipeRole::Centre);
     add_load(ix, branch("three_open", "three_closed"), "three_closed", closed_rp[k], 1.5e6, 0.5e6, 0,
-             PileRole::centre);
+             PipeRole::Centre);
   }
   // a bed of another scale must stay out of the tiny ensemble
   const auto other = ix.begin_run(run_of(Stage::deposit, fit));
@@ -624,7 +641,7 @@ TEST_F(IndexTest, EnsembleViewsPoolBedsOfOneScale) {
     RunRecord load = run_of(Stage::load, cid, CaseRecord{"single_open", "demo", ""});
     const auto lid = ix.begin_run(load);
     Capacity c;
-    c.role = PileRole::single;
+    c.role = PipeRole::Single;
     c.reported = true;
     c.kind = CapacityKind::at_0_1D;
     c.settlement_m = 0.1;

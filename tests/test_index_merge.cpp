@@ -117,7 +117,7 @@ std::vector<Spec> study_runs() {
         for (int pile = 0; pile < (row ? 3 : 1); ++pile) {
           Capacity k;
           k.pile_index = pile;
-          k.role = !row ? PileRole::single : pile == 1 ? PileRole::centre : pile == 0 ? PileRole::left : PileRole::right;
+          k.role = !row ? PipeRole::Single : pile == 1 ? PipeRole::Centre : pile == 0 ? PipeRole::Left : PipeRole::Right;
           k.reported = !row || pile == 1;
           k.kind = kind;
           k.settlement_m = 0.075 * u(rng);

@@ -485,8 +485,8 @@ TEST(PileMeasure, RolesOfTipCapAndFaces) {
     const ContactGeometry g = contact_geometry(w, k);
     if (!g.touching) continue;
     const int body = static_cast<int>(body_id_of_element(w, w.contacts[k].a));
-    const WallRole want = body == tip ? WallRole::Tip : body == inner ? WallRole::InnerFace : WallRole::OuterFace;
-    EXPECT_EQ(g.role, want) << "body " << body;
+    const WallFeature want = body == tip ? WallFeature::Tip : body == inner ? WallFeature::InnerFace : WallFeature::OuterFace;
+    EXPECT_EQ(g.feature, want) << "body " << body;
     ++seen;
   }
   EXPECT_EQ(seen, 4);
@@ -800,7 +800,7 @@ TEST(PilePipeline, InstallCureLoadOnASmallBed) {
   // Capacities for the index: R_s generated there as R_fi + W must equal ours bit for bit.
   const std::vector<Capacity> caps = capacities(a.loaded, a.layout);
   ASSERT_EQ(caps.size(), 2u);
-  EXPECT_EQ(caps[0].role, PileRole::single);
+  EXPECT_EQ(caps[0].role, PipeRole::Single);
   EXPECT_EQ(caps[0].kind, CapacityKind::at_0_1D);
   EXPECT_EQ(caps[1].kind, CapacityKind::max);
   EXPECT_EQ(caps[0].r_fi + caps[0].w, f.r_s);

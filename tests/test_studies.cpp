@@ -61,7 +61,7 @@ std::int64_t add_run(Index& ix, const std::string& stage, const std::string& cas
 void add_capacity(Index& ix, std::int64_t run, double r_p, double r_fi, double w) {
   Capacity c;
   c.reported = true;
-  c.role = PileRole::single;
+  c.role = PipeRole::Single;
   c.settlement_m = 0.1;
   c.r_p = r_p;
   c.r_fi = r_fi;

@@ -223,9 +223,7 @@ int element_segment_forces(World& w, double dt_hist) {
     const ElemHot& ea = E[c.a];
     const Segment& sg = S[c.b];
     const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
-    const double l2 = ex * ex + ey * ey;
-    double u = l2 > 0 ? ((ea.x - sg.world_ax) * ex + (ea.y - sg.world_ay) * ey) / l2 : 0.0;
-    u = std::clamp(u, 0.0, 1.0);
+    const double u = segment_param(sg.world_ax, sg.world_ay, sg.world_bx, sg.world_by, ea.x, ea.y);
     const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y;
     const double rs = ea.r + sg.half_t;
     const double d2 = dx * dx + dy * dy;
@@ -368,7 +366,7 @@ double gather_kick(World& w, bool kick, bool fuse) {
   } else if (wk < w.n_cc + w.n_cs) {
     static const char* feature[] = {"tip", "inner face", "outer face", "wall"};
     const Segment& sg = w.segs[static_cast<std::size_t>(c.b)];
-    partner = std::string("the ") + feature[static_cast<int>(contact_geometry(w, wk).role)] + " of the wall of body " +
+    partner = std::string("the ") + feature[static_cast<int>(contact_geometry(w, wk).feature)] + " of the wall of body " +
               std::to_string(sg.body) + " (half thickness " + fmt_g(sg.half_t) + " m)";
   } else {
     partner = "plane " + std::to_string(c.b);
@@ -527,18 +525,17 @@ ContactGeometry contact_geometry(const World& w, std::size_t k) {
     g.nx = dx / d; g.ny = dy / d;
   } else if (k < w.n_cc + w.n_cs) {
     const Segment& sg = w.segs[c.b];
-    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay, l2 = ex * ex + ey * ey;
-    const double ur = l2 > 0 ? ((ea.x - sg.world_ax) * ex + (ea.y - sg.world_ay) * ey) / l2 : 0.0;
-    const double u = std::clamp(ur, 0.0, 1.0);
+    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
+    const double u = segment_param(sg.world_ax, sg.world_ay, sg.world_bx, sg.world_by, ea.x, ea.y);
     const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y, d = std::hypot(dx, dy);
     g.overlap = ea.r + sg.half_t - d;
     if (g.overlap <= 0 || !(d > 0)) return g;
     g.nx = dx / d; g.ny = dy / d;
-    if (sg.role_override != WallRole::Other) g.role = sg.role_override;
-    else if ((sg.tip_at_b && ur >= 1.0) || (!sg.tip_at_b && ur <= 0.0)) g.role = WallRole::Tip;
+    if (sg.feature_override != WallFeature::Other) g.feature = sg.feature_override;
+    else if ((sg.tip_at_b && u >= 1.0) || (!sg.tip_at_b && u <= 0.0)) g.feature = WallFeature::Tip;
     else {
       const double side = ex * (ea.y - sg.world_ay) - ey * (ea.x - sg.world_ax);  // > 0: element left of a→b
-      g.role = ((side > 0) == sg.inner_left) ? WallRole::InnerFace : WallRole::OuterFace;
+      g.feature = ((side > 0) == sg.inner_left) ? WallFeature::InnerFace : WallFeature::OuterFace;
     }
   } else {
     const Plane& pl = w.planes[c.b];

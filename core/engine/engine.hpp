@@ -62,7 +62,7 @@ struct ContactGeometry {
   double px = 0, py = 0;  // contact point, m
   double nx = 0, ny = 0;  // unit normal from a towards b
   double overlap = 0;     // m
-  WallRole role = WallRole::Other;  // element–segment contacts: which feature of the wall
+  WallFeature feature = WallFeature::Other;  // element–segment contacts: which feature of the wall
 };
 ContactGeometry contact_geometry(const World& w, std::size_t k);
 

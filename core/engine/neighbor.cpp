@@ -56,14 +56,6 @@ Grid make_grid(const std::vector<double>& xs, const std::vector<double>& ys, dou
   return g;
 }
 
-// Closest point on a segment to a point: parameter in [0,1].
-inline double seg_param(double ax, double ay, double bx, double by, double px, double py) {
-  const double ex = bx - ax, ey = by - ay;
-  const double l2 = ex * ex + ey * ey;
-  if (!(l2 > 0)) return 0;
-  return std::clamp(((px - ax) * ex + (py - ay) * ey) / l2, 0.0, 1.0);
-}
-
 bool both_driven(const World& w, std::int32_t ea, std::int32_t eb) {
   return w.el[ea].driven && w.el[eb].driven;
 }
@@ -118,7 +110,7 @@ void segment_candidates(const World& w, const std::vector<double>& xs, const std
           const std::int32_t i = g.items[t];
           if (w.el[i].driven) continue;  // walls only push free soil
           if (w.ebody[i] == owner) continue;
-          const double u = seg_param(ax, ay, bx, by, xs[i], ys[i]);
+          const double u = segment_param(ax, ay, bx, by, xs[i], ys[i]);
           const double qx = ax + u * (bx - ax) - xs[i], qy = ay + u * (by - ay) - ys[i];
           const double cut = w.el[i].r + sg.half_t + skin;
           if (qx * qx + qy * qy >= cut * cut) continue;
@@ -378,7 +370,7 @@ std::vector<std::uint64_t> brute_force_touching(const World& w) {
     if (w.el[i].driven) continue;
     for (const Segment& s : w.segs) {
       if (w.ebody[i] == w.body_slot[s.body]) continue;
-      const double u = seg_param(s.world_ax, s.world_ay, s.world_bx, s.world_by, w.el[i].x, w.el[i].y);
+      const double u = segment_param(s.world_ax, s.world_ay, s.world_bx, s.world_by, w.el[i].x, w.el[i].y);
       const double qx = s.world_ax + u * (s.world_bx - s.world_ax) - w.el[i].x;
       const double qy = s.world_ay + u * (s.world_by - s.world_ay) - w.el[i].y;
       const double rr = w.el[i].r + s.half_t;

@@ -16,6 +16,7 @@
 //    flips a contact's orientation and hence never changes a rounding;
 //  - every floating-point sum whose order could depend on slots or threads is taken
 //    in stable-id or key order instead (see engine.cpp: gather, ledger).
+#include <algorithm>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -31,7 +32,7 @@ enum class BodyKind : std::uint8_t {
 };
 
 // Where a soil–wall contact acts on a pipe wall (SPEC §4 sums resistances by role).
-enum class WallRole : std::uint8_t { Tip = 0, InnerFace = 1, OuterFace = 2, Other = 3 };
+enum class WallFeature : std::uint8_t { Tip = 0, InnerFace = 1, OuterFace = 2, Other = 3 };
 
 // Hot per-element record: what the contact loop reads, one cache line each.
 // Velocities are those of the element centre; w is the owning body's spin.
@@ -44,6 +45,17 @@ struct alignas(64) ElemHot {
   std::int32_t driven;  // 1 if the owner is not Dynamic (fixed or kinematic): it does boundary work
 };
 static_assert(sizeof(ElemHot) == 64);
+
+// Where along a capsule's centre line a→b the point (px, py) lies closest: the parameter u in [0, 1]
+// (0 for a line of no length). The one projection the neighbour list, the forces and the contact
+// geometry share (u = 1 or 0 exactly is the end: the tip test reads it).
+inline double segment_param(double ax, double ay, double bx, double by, double px, double py) {
+  const double ex = bx - ax, ey = by - ay;
+  const double l2 = ex * ex + ey * ey;
+  if (!(l2 > 0)) return 0;
+  return std::clamp(((px - ax) * ex + (py - ay) * ey) / l2, 0.0, 1.0);
+}
+
 
 // A thick wall segment: a capsule of radius half_t around the centre line a→b,
 // its ends (end_ax, end_ay) and (end_bx, end_by) given in the owning body's frame
@@ -62,7 +74,7 @@ struct Segment {
   std::int32_t pile = -1;  // pile index the resistances are booked to (-1: none)
   bool tip_at_b = true;
   bool inner_left = true;
-  WallRole role_override = WallRole::Other;  // Other: role from the contact feature
+  WallFeature feature_override = WallFeature::Other;  // Other: the feature from the contact point (tip or face); stored as role_override
   // The centre line ends in the world frame, refreshed each step from the body, m.
   double world_ax = 0, world_ay = 0, world_bx = 0, world_by = 0;
 };

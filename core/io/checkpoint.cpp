@@ -150,7 +150,7 @@ void write_segments(const Group& m, const World& w) {
     const Segment& g = w.segs[q];
     sid[q] = g.id; sbody[q] = g.body; smat[q] = g.mat; spile[q] = g.pile;
     ax[q] = g.end_ax; ay[q] = g.end_ay; bx[q] = g.end_bx; by[q] = g.end_by; ht[q] = g.half_t;
-    tip[q] = g.tip_at_b ? 1 : 0; inner[q] = g.inner_left ? 1 : 0; role[q] = static_cast<std::uint8_t>(g.role_override);
+    tip[q] = g.tip_at_b ? 1 : 0; inner[q] = g.inner_left ? 1 : 0; role[q] = static_cast<std::uint8_t>(g.feature_override);
     const int ob = w.body_slot[g.body];
     pts[4 * q] = w.bx[ob] + g.end_ax; pts[4 * q + 1] = w.by[ob] + g.end_ay;
     pts[4 * q + 2] = w.bx[ob] + g.end_bx; pts[4 * q + 3] = w.by[ob] + g.end_by;
@@ -222,7 +222,7 @@ void write_contact_lines(const Group& k, const World& w) {
       lc.push_back(n0); lc.push_back(n0 + 1);
       lkey.push_back(w.ckey[kk]);
       lkind.push_back(cc ? 0 : kk < w.n_cc + w.n_cs ? 1 : 2);
-      lrole.push_back(static_cast<std::uint8_t>(g.role));
+      lrole.push_back(static_cast<std::uint8_t>(g.feature));
       lf.push_back(std::hypot(cf.fx, cf.fy));
       lfn.push_back(-(cf.fx * g.nx + cf.fy * g.ny));
     }
@@ -405,7 +405,7 @@ void read_walls(const Group& m, World& w) {
     g.end_ax = ax[q]; g.end_ay = ay[q]; g.end_bx = bx[q]; g.end_by = by[q]; g.half_t = ht[q];
     g.mat = mat[q]; g.pile = pile[q];
     g.tip_at_b = tip[q] != 0; g.inner_left = inner[q] != 0;
-    g.role_override = static_cast<WallRole>(role[q]);
+    g.feature_override = static_cast<WallFeature>(role[q]);
   }
 
   const Group p = m.open_group("planes");

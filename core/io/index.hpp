@@ -21,6 +21,8 @@
 #include <string_view>
 #include <vector>
 
+#include "core/model/pile_layout.hpp"
+
 namespace pilebed {
 
 // The schema version this build writes (results_schema/index.md, "Changing the schema").
@@ -30,16 +32,12 @@ inline constexpr int kIndexSchemaVersion = 3;
 // needs no schema change, and these are only the names the stage executables record.
 enum class Stage { fit, deposit, install, cure, load };
 enum class RunStatus { running, ok, failed };
-// A pile's place in its row (PipeRole, core/model/pile_layout.hpp); which pile is reported is
-// Capacity::reported, not a role.
-enum class PileRole { single, left, centre, right, other };
 // at_0_1D: at settlement 0.1 D (the design criterion); max: where R_t is largest over the loading.
 enum class CapacityKind { at_0_1D, max };
 
 // Spelled as in the index ('at_0.1D' for CapacityKind::at_0_1D).
 std::string_view to_string(Stage stage);
 std::string_view to_string(RunStatus status);
-std::string_view to_string(PileRole role);
 std::string_view to_string(CapacityKind kind);
 // A stage name the index takes: a lowercase letter, then lowercase letters, digits or '_', at most
 // kMaxStageName characters ("fit", "load", a later "extract"). Throws InputError(source, field, ...) for
@@ -100,7 +98,7 @@ struct Metric {
 // R_p + R_s are computed by the index, not given.
 struct Capacity {
   int pile_index = 0;
-  PileRole role = PileRole::single;
+  PipeRole role = PipeRole::Single;  // its place in the row (never Joint); the reported pile is `reported`, not a role
   bool reported = false;  // the pile the run reports (PileLayout::reported): one per run and kind at most
   CapacityKind kind = CapacityKind::at_0_1D;
   double settlement_m = 0;

@@ -13,7 +13,7 @@ namespace {
 // A touching soil–wall contact of the layout, classified (SPEC §4 roles; piles.hpp, geometry).
 struct WallHit {
   int pipe = -1;  // position in layout.pipes; -1: not a touching wall contact of the layout
-  WallRole role = WallRole::Other;
+  WallFeature feature = WallFeature::Other;
   bool cap = false;  // below the lowest point's centre of curvature (R_p_cap)
   int side = 0;      // 0: left wall, 1: right wall
   int soil = -1;     // element slot of the soil side
@@ -44,11 +44,11 @@ WallHit wall_hit(const World& w, const PileLayout& L, const std::vector<int>& pm
     h.up = ia >= 0 ? f.fy : -f.fy;  // f acts on a: on the wall when the wall is side a
     h.py = cg.py;
     if (index < p.tip_elements) {
-      h.role = WallRole::Tip;
+      h.feature = WallFeature::Tip;
       h.cap = cg.py < geo[i].tip + p.elem_radius;
     } else {
       const double xw = geo[i].axis + (left ? -geo[i].off : geo[i].off);
-      h.role = (w.el[h.soil].x - xw) * (geo[i].axis - xw) > 0 ? WallRole::InnerFace : WallRole::OuterFace;
+      h.feature = (w.el[h.soil].x - xw) * (geo[i].axis - xw) > 0 ? WallFeature::InnerFace : WallFeature::OuterFace;
     }
     return h;
   }
@@ -59,8 +59,8 @@ WallHit wall_hit(const World& w, const PileLayout& L, const std::vector<int>& pm
   const ContactGeometry cg = contact_geometry(w, kk);
   if (!cg.touching) return h;
   h.pipe = i;
-  h.role = cg.role;
-  h.cap = cg.role == WallRole::Tip;
+  h.feature = cg.feature;
+  h.cap = cg.feature == WallFeature::Tip;
   h.side = sg.id == L.pipes[i].seg_left ? 0 : 1;
   h.soil = c.a;
   h.up = -f.fy;  // the soil's force on the wall
@@ -78,19 +78,19 @@ namespace {
 // Books a classified wall contact into the pipe's forces (the roles of SPEC §4).
 inline void book_wall(const World& w, const std::vector<PipeGeo>& geo,
                       const std::vector<int>& above, const WallHit& h, PileForces& o) {
-  switch (h.role) {
-    case WallRole::Tip:
+  switch (h.feature) {
+    case WallFeature::Tip:
       o.r_p += h.up;
       if (h.cap) o.r_p_cap += h.up;
       (h.side == 0 ? o.r_p_left : o.r_p_right) += h.up;
       if (above[w.ebody[h.soil]] == h.pipe) o.r_p_inside += h.up;
       break;
-    case WallRole::InnerFace: o.r_fi += h.up; break;
-    case WallRole::OuterFace:
+    case WallFeature::InnerFace: o.r_fi += h.up; break;
+    case WallFeature::OuterFace:
       o.r_fo += h.up;
       if (h.py - geo[h.pipe].tip <= geo[h.pipe].d) o.r_fe += h.up;
       break;
-    case WallRole::Other: break;
+    case WallFeature::Other: break;
   }
 }
 
@@ -276,7 +276,7 @@ std::vector<WallForces> wall_forces(const World& w, const PileLayout& L, WallCon
     const WallHit h = wall_hit(w, L, pm, geo, static_cast<std::size_t>(k));
     if (h.pipe < 0) continue;
     WallForces& o = out[static_cast<std::size_t>(h.pipe)];
-    (h.role == WallRole::Tip ? o.r_p : h.role == WallRole::InnerFace ? o.r_fi : o.r_fo) += h.up;
+    (h.feature == WallFeature::Tip ? o.r_p : h.feature == WallFeature::InnerFace ? o.r_fi : o.r_fo) += h.up;
   }
   return out;
 }

@@ -479,6 +479,24 @@ void store_fit(ShapeFit& out, const Best& best1, const Best& best2, const std::v
   q.element_sum_excess = (es.area - um.area) / um.area;
 }
 
+// A restart's initial members, one-disc then two-disc (in that order from g): centres inside the outline
+// (outside, the objective is flat at 1 and carries no information), radii up to the equivalent radius.
+void initial_members(const std::vector<Vec>& poly, const Vec& lo, const Vec& hi, int population, std::mt19937_64& g,
+                     std::vector<std::vector<double>>& init1, std::vector<std::vector<double>>& init2) {
+  const auto np2 = static_cast<std::size_t>(population);
+  const std::size_t np1 = std::max<std::size_t>(6, np2 / 2);
+  init1.assign(np1, {});
+  init2.assign(np2, {});
+  for (auto& x : init1) {
+    const Vec c = sample_inside(poly, lo, hi, g);
+    x = {c.x(), c.y(), 0.2 + 0.9 * uniform01(g)};
+  }
+  for (auto& x : init2) {
+    const Vec c1 = sample_inside(poly, lo, hi, g), c2 = sample_inside(poly, lo, hi, g);
+    x = {c1.x(), c1.y(), c2.x(), c2.y(), 0.2 + 0.8 * uniform01(g), 0.2 + 0.8 * uniform01(g)};
+  }
+}
+
 }  // namespace
 
 // ---- public: fitting --------------------------------------------------------------
@@ -527,19 +545,8 @@ ShapeFit fit_shape(const Outline& o, const FitOptions& opt) {
   Best best1, best2;
   for (int rs = 0; rs < opt.restarts; ++rs) {
     std::mt19937_64 g(mix_seed(opt.seed, static_cast<std::uint64_t>(rs)));
-    // Initial members: centres inside the outline (outside, the objective is
-    // flat at 1 and carries no information), radii up to the equivalent radius.
-    const auto np2 = static_cast<std::size_t>(opt.population);
-    const std::size_t np1 = std::max<std::size_t>(6, np2 / 2);
-    std::vector<std::vector<double>> init1(np1), init2(np2);
-    for (auto& x : init1) {
-      const Vec c = sample_inside(poly, lo, hi, g);
-      x = {c.x(), c.y(), 0.2 + 0.9 * uniform01(g)};
-    }
-    for (auto& x : init2) {
-      const Vec c1 = sample_inside(poly, lo, hi, g), c2 = sample_inside(poly, lo, hi, g);
-      x = {c1.x(), c1.y(), c2.x(), c2.y(), 0.2 + 0.8 * uniform01(g), 0.2 + 0.8 * uniform01(g)};
-    }
+    std::vector<std::vector<double>> init1, init2;
+    initial_members(poly, lo, hi, opt.population, g, init1, init2);
     Best b1 = differential_evolution(f1, init1, lo1, hi1, opt.max_generations, opt.de_tolerance, g, no_canon);
     if (b1.f < best1.f) best1 = b1;
     Best b2 = differential_evolution(f2, init2, lo2, hi2, opt.max_generations, opt.de_tolerance, g, canon2);

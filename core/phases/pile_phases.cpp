@@ -499,15 +499,10 @@ std::vector<Capacity> capacities(const LoadSummary& s, const PileLayout& L) {
   for (std::size_t i = 0; i < L.pipes.size(); ++i) {
     const Pipe& p = L.pipes[i];
     if (p.joint()) continue;
-    const PileRole role = p.role == PipeRole::Single ? PileRole::single
-                          : p.role == PipeRole::Left ? PileRole::left
-                          : p.role == PipeRole::Centre ? PileRole::centre
-                          : p.role == PipeRole::Right ? PileRole::right
-                                                      : PileRole::other;
     for (const auto& [kind, pt] : {std::pair{CapacityKind::at_0_1D, &s.at_0_1D[i]}, {CapacityKind::max, &s.at_max[i]}}) {
       Capacity c;
       c.pile_index = p.pile;
-      c.role = role;
+      c.role = p.role;
       c.reported = i == L.reported;
       c.kind = kind;
       c.settlement_m = pt->settlement;
