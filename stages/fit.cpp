@@ -2,7 +2,7 @@
 // the pipeline (SPEC §1). Thin main (STYLE.md #10): options -> outlines -> fit -> table + file.
 //
 // This stage has no World and no scene, so it takes from stages/common only what applies: the error
-// policy (run_stage_main) and the log format. StageRun is not used: its constructor loads a scene
+// policy (run_stage_main) and the run log (RunLog, the one StageRun writes). StageRun is not used: its constructor loads a scene
 // (whose parameters would land in the index as if they had shaped the fit) and its finish() writes a
 // World checkpoint. The index row is written here through core/io/index.hpp instead.
 #include <omp.h>
@@ -35,34 +35,8 @@
 namespace pilebed {
 namespace {
 
-double now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double now_s() { return now_seconds(); }
 
-// The run log of StageRun::log, same line format: stderr and the log file.
-class RunLog {
- public:
-  RunLog(const std::string& path, double t0) : t0_(t0) {
-    f_ = std::fopen(path.c_str(), "w");
-    if (!f_) throw InputError(path, "--log", "a writable run log path");
-  }
-  ~RunLog() {
-    if (f_) std::fclose(f_);
-  }
-  RunLog(const RunLog&) = delete;
-  RunLog& operator=(const RunLog&) = delete;
-  void operator()(const std::string& line) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, "[fit %8.1fs] ", now_s() - t0_);
-    std::cerr << buf << line << "\n";
-    std::fprintf(f_, "%s %s%s\n", iso8601_utc_now().c_str(), buf, line.c_str());
-    std::fflush(f_);
-  }
-
- private:
-  double t0_;
-  std::FILE* f_ = nullptr;
-};
 
 struct Options {
   std::string outlines;            // --outlines
@@ -237,7 +211,7 @@ int run(const Options& cli) {
   h5::check_output_path(cli.out);
   std::string logpath = cli.log;
   if (logpath.empty()) logpath = std::filesystem::path(cli.out).replace_extension(".log").string();
-  RunLog log(logpath, t0);
+  RunLog log(logpath, "fit", t0, /*append=*/false);
 
   FitOptions fopt;
   fopt.seed = cli.seed;

@@ -38,6 +38,9 @@ int main(int argc, char** argv) {
     namespace fs = std::filesystem;
     const fs::path final_path(index_path);
     const bool fresh = !fs::exists(final_path);
+    if (records.empty() && fresh)
+      throw InputError(index_path, "records", "record files, or an existing index to bring to this build's schema",
+                       "no records and no index");
     const fs::path target =
         fresh ? final_path.parent_path() / ("." + final_path.filename().string() + ".merging") : final_path;
     auto remove_target = [&] {

@@ -412,5 +412,12 @@ TEST_F(MergeTest, MergeToolExitCodes) {
   EXPECT_EQ(run("--index '" + file("new.sqlite") + "'" + all), 0) << output();
   EXPECT_NE(output().find("0 run(s) added, " + std::to_string(runs.size()) + " already there"), std::string::npos)
       << output();
-  EXPECT_EQ(run("--index '" + file("new.sqlite") + "'"), 2);  // no record named
+  // No records: an existing index is only opened for writing (what migrates an older one), a missing one
+  // is not made.
+  EXPECT_EQ(run("--index '" + file("new.sqlite") + "'"), 0) << output();
+  EXPECT_NE(output().find("0 record(s)"), std::string::npos) << output();
+  EXPECT_EQ(Index(file("new.sqlite"), Index::Mode::read_only).query("SELECT run_id FROM runs").rows.size(), runs.size());
+  EXPECT_EQ(run("--index '" + file("none.sqlite") + "'"), 2);
+  EXPECT_NE(output().find("no records and no index"), std::string::npos) << output();
+  EXPECT_FALSE(fs::exists(file("none.sqlite")));
 }

@@ -13,8 +13,6 @@
 namespace pilebed {
 namespace {
 
-std::string fmt_g(double v) { return num(v); }
-
 // Rotation by a small angle without sin/cos calls: the series is exact to
 // rounding for |φ| < 1e-2 (next term φ⁷/7! < 2e-18), which covers every
 // physical step; larger angles fall back to the library.
@@ -362,19 +360,19 @@ double gather_kick(World& w, bool kick, bool fuse) {
   // Name what is touching: a second body's element, a pile wall (with the feature it touches), or a plane.
   std::string partner;
   if (wk < w.n_cc) {
-    partner = "an element of radius " + fmt_g(w.el[c.b].r) + " m of body " + std::to_string(body_id_of_element(w, c.b));
+    partner = "an element of radius " + num(w.el[c.b].r) + " m of body " + std::to_string(body_id_of_element(w, c.b));
   } else if (wk < w.n_cc + w.n_cs) {
     static const char* feature[] = {"tip", "inner face", "outer face", "wall"};
     const Segment& sg = w.segs[static_cast<std::size_t>(c.b)];
     partner = std::string("the ") + feature[static_cast<int>(contact_geometry(w, wk).feature)] + " of the wall of body " +
-              std::to_string(sg.body) + " (half thickness " + fmt_g(sg.half_t) + " m)";
+              std::to_string(sg.body) + " (half thickness " + num(sg.half_t) + " m)";
   } else {
     partner = "plane " + std::to_string(c.b);
   }
   throw SimulationError(w.step, body_id_of_element(w, c.a),
-                        "explosive overlap: " + fmt_g(worst) + " of the smaller radius (limit " +
-                            fmt_g(w.params.max_overlap_ratio) + ") between an element of radius " +
-                            fmt_g(w.el[c.a].r) + " m and " + partner + " (contact key " + std::to_string(w.ckey[wk]) +
+                        "explosive overlap: " + num(worst) + " of the smaller radius (limit " +
+                            num(w.params.max_overlap_ratio) + ") between an element of radius " +
+                            num(w.el[c.a].r) + " m and " + partner + " (contact key " + std::to_string(w.ckey[wk]) +
                             "); an impact's overlap is v·√(m/k_n) whatever dt: lower the speed of what strikes it (the driving "
                             "speed), or dt where it is near the critical step, or raise the limit knowingly "
                             "(numerics.max_overlap_ratio)");
@@ -416,13 +414,13 @@ CriticalStep critical_dt(const World& w) {
 }
 
 void prepare(World& w) {
-  if (!(w.params.dt > 0)) throw Error("time step: expected dt > 0, got " + fmt_g(w.params.dt));
+  if (!(w.params.dt > 0)) throw Error("time step: expected dt > 0, got " + num(w.params.dt));
   if (w.n_mat == 0) throw Error("no materials: set the material pair table before preparing the world");
   const CriticalStep cs = critical_dt(w);
   if (!w.params.allow_unstable_dt && w.params.dt > w.params.dt_safety * cs.dt_crit)
-    throw Error("time step " + fmt_g(w.params.dt) + " s exceeds " + fmt_g(w.params.dt_safety) +
-                " x the critical step " + fmt_g(cs.dt_crit) + " s (= " +
-                fmt_g(w.params.dt_safety * cs.dt_crit) + " s; stiffest contact k = " + fmt_g(cs.k_max) +
+    throw Error("time step " + num(w.params.dt) + " s exceeds " + num(w.params.dt_safety) +
+                " x the critical step " + num(cs.dt_crit) + " s (= " +
+                num(w.params.dt_safety * cs.dt_crit) + " s; stiffest contact k = " + num(cs.k_max) +
                 " N/m, lightest body id " + std::to_string(cs.body) +
                 "); lower dt or set the explicit override for stability studies");
   if (!w.list_valid) rebuild_contacts(w);
@@ -452,11 +450,11 @@ namespace {
     if (worst < 0 || e > e_worst) { e_worst = e; worst = static_cast<long long>(id); }
   }
   throw SimulationError(w.step, worst,
-                        "energy balance blew up: error " + fmt_g(L.err_abs) + " J = " + fmt_g(L.err_rel) +
-                            " of the energy turnover (limit " + fmt_g(w.params.max_energy_err) +
+                        "energy balance blew up: error " + num(L.err_abs) + " J = " + num(L.err_rel) +
+                            " of the energy turnover (limit " + num(w.params.max_energy_err) +
                             "); the step is unstable or too coarse for its contacts (velocity Verlet's energy "
                             "readings swing by (ω dt)²/4 / (1 − (ω dt)²/4) of a mode's energy); the body named "
-                            "carries the most kinetic energy, " + fmt_g(e_worst) + " J of " + fmt_g(L.e_kin) + " J");
+                            "carries the most kinetic energy, " + num(e_worst) + " J of " + num(L.e_kin) + " J");
 }
 
 // Step-boundary checks: NaN/Inf and the energy balance.

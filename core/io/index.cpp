@@ -4,7 +4,6 @@ namespace pilebed {
 
 using index_sql::Connection;
 using index_sql::Stmt;
-using index_sql::shortest;
 
 namespace {
 

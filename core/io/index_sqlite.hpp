@@ -23,6 +23,7 @@
 #include <type_traits>
 
 #include "core/base/error.hpp"
+#include "core/base/format.hpp"
 #include "core/io/index.hpp"
 
 namespace pilebed::index_sql {
@@ -31,12 +32,7 @@ using Clock = std::chrono::steady_clock;
 
 inline bool is_busy(int rc) { return (rc & 0xff) == SQLITE_BUSY || (rc & 0xff) == SQLITE_LOCKED; }
 
-// The shortest text that reads back to the same double.
-inline std::string shortest(double x) {
-  char buf[32];
-  auto r = std::to_chars(buf, buf + sizeof buf, x);
-  return std::string(buf, r.ptr);
-}
+using pilebed::shortest;  // base/format.hpp
 
 // results_schema/index.sql and results_schema/migrations/<v>_to_<v+1>.sql, as this build embeds them.
 std::string_view schema_text();

@@ -1,5 +1,7 @@
 #include "core/io/shapes_io.hpp"
 
+#include "core/base/format.hpp"
+
 #include <cmath>
 #include <cstdint>
 #include <sstream>
@@ -44,12 +46,6 @@ auto& quality_member(Q& q, std::size_t i) {
 
 std::int64_t i64(std::size_t n) { return static_cast<std::int64_t>(n); }
 
-std::string num(double v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
-}
 
 std::string dataset_path(const Group& g, const std::string& name) {
   return g.path() == "/" ? "/" + name : g.path() + "/" + name;
@@ -68,13 +64,13 @@ std::string index_str3(std::size_t i) {  // [N][2][2]
 void require_finite(const Group& g, const std::string& name, const std::vector<double>& v, std::size_t width) {
   for (std::size_t i = 0; i < v.size(); ++i)
     if (!std::isfinite(v[i]))
-      throw InputError(g.file(), dataset_path(g, name) + index_str(i, width), "a finite number", num(v[i]));
+      throw InputError(g.file(), dataset_path(g, name) + index_str(i, width), "a finite number", shortest(v[i]));
 }
 
 void require_positive(const Group& g, const std::string& name, const std::vector<double>& v, std::size_t width) {
   for (std::size_t i = 0; i < v.size(); ++i)
     if (!(std::isfinite(v[i]) && v[i] > 0))
-      throw InputError(g.file(), dataset_path(g, name) + index_str(i, width), "a finite number > 0", num(v[i]));
+      throw InputError(g.file(), dataset_path(g, name) + index_str(i, width), "a finite number > 0", shortest(v[i]));
 }
 
 // A CSR offset column: [N+1], starting at 0, non-decreasing (increasing by at
@@ -148,7 +144,7 @@ TemplateColumns read_template_columns(const h5::File& f) {
   require_positive(g, "radius", t.radius, 2);
   for (std::size_t i = 0; i < t.offset.size(); ++i)
     if (!std::isfinite(t.offset[i]))
-      throw InputError(g.file(), dataset_path(g, "offset") + index_str3(i), "a finite number", num(t.offset[i]));
+      throw InputError(g.file(), dataset_path(g, "offset") + index_str3(i), "a finite number", shortest(t.offset[i]));
   return t;
 }
 
@@ -354,7 +350,7 @@ void read_fit(const h5::File& f, ShapeSet& set) {
   require_positive(g, "frame_scale", fs, 1);
   for (std::size_t i = 0; i < dc.size(); ++i)
     if (!std::isfinite(dc[i]))
-      throw InputError(g.file(), dataset_path(g, "disc_center") + index_str3(i), "a finite number", num(dc[i]));
+      throw InputError(g.file(), dataset_path(g, "disc_center") + index_str3(i), "a finite number", shortest(dc[i]));
   require_positive(g, "disc_radius", dr, 2);
   require_finite(g, "one_disc_center", oc, 2);
   require_positive(g, "one_disc_radius", orad, 1);

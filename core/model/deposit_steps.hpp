@@ -18,6 +18,7 @@
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
+#include "core/base/format.hpp"
 #include "core/engine/world.hpp"
 #include "core/model/deposit.hpp"
 #include "core/model/materials.hpp"
@@ -29,12 +30,8 @@ namespace pilebed::deposition {
 
 using Vec = Eigen::Vector2d;
 
-// A number in a message or log line, to `digits` significant figures.
-inline std::string fmt(double v, int digits = 4) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
-  return buf;
-}
+// A number in a message or log line, to `digits` significant figures (base/format.hpp's num).
+inline std::string fmt(double v, int digits = 4) { return num(v, digits); }
 
 // ---- the plan (deposit_plan.cpp) --------------------------------------------------------------------------
 struct TemplateInfo {

@@ -1,5 +1,7 @@
 #include "core/model/outline.hpp"
 
+#include "core/base/format.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -70,12 +72,6 @@ bool segments_touch(const Vec& a, const Vec& b, const Vec& c, const Vec& d) {
   return false;
 }
 
-std::string fmt_double(double v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
-}
 
 }  // namespace
 
@@ -173,7 +169,7 @@ void validate_outline(const Outline& o, const std::string& name, const std::stri
   for (std::size_t i = 0; i < o.pts.size(); ++i)
     if (!std::isfinite(o.pts[i].x()) || !std::isfinite(o.pts[i].y()))
       throw InputError(name, field + ", vertex " + std::to_string(i), "finite coordinates",
-                       fmt_double(o.pts[i].x()) + "," + fmt_double(o.pts[i].y()));
+                       shortest(o.pts[i].x()) + "," + shortest(o.pts[i].y()));
   if (o.pts.size() < 3)
     throw InputError(name, field, "at least 3 distinct vertices", std::to_string(o.pts.size()));
   // Zero area relative to the bounding box: collinear points or a sliver that
@@ -183,7 +179,7 @@ void validate_outline(const Outline& o, const std::string& name, const std::stri
   const double box = (hi - lo).prod();
   const double a = polygon_area(o.pts);
   if (!(a > 1e-12 * box) || box == 0)
-    throw InputError(name, field, "a polygon of non-zero area", "area " + fmt_double(a));
+    throw InputError(name, field, "a polygon of non-zero area", "area " + shortest(a));
   for (std::size_t i = 0; i < o.pts.size(); ++i)
     if (o.pts[i] == o.pts[(i + 1) % o.pts.size()])
       throw InputError(name, field + ", vertex " + std::to_string((i + 1) % o.pts.size()),
@@ -402,12 +398,12 @@ void check_spec(const OutlineGenSpec& s) {
   if (2 * s.max_harmonic >= s.vertices)
     throw InputError(f, "max_harmonic", "< vertices/2 (so the polygon resolves every harmonic)",
                      std::to_string(s.max_harmonic));
-  if (!(s.r0 > 0)) throw InputError(f, "r0", "> 0", fmt_double(s.r0));
+  if (!(s.r0 > 0)) throw InputError(f, "r0", "> 0", shortest(s.r0));
   if (!(s.d2 >= 0) || !(s.d3 >= 0) || !(s.d8 >= 0))
-    throw InputError(f, "d2/d3/d8", ">= 0", fmt_double(s.d2) + "/" + fmt_double(s.d3) + "/" +
-                                                 fmt_double(s.d8));
-  if (!(s.spread >= 0) || !(s.spread < 2)) throw InputError(f, "spread", "in [0, 2)", fmt_double(s.spread));
-  if (!std::isfinite(s.decay)) throw InputError(f, "decay", "a finite number", fmt_double(s.decay));
+    throw InputError(f, "d2/d3/d8", ">= 0", shortest(s.d2) + "/" + shortest(s.d3) + "/" +
+                                                 shortest(s.d8));
+  if (!(s.spread >= 0) || !(s.spread < 2)) throw InputError(f, "spread", "in [0, 2)", shortest(s.spread));
+  if (!std::isfinite(s.decay)) throw InputError(f, "decay", "a finite number", shortest(s.decay));
 }
 
 double radius_at(const OutlineHarmonics& h, double th) {

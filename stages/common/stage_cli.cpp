@@ -16,11 +16,32 @@
 #include "pilebed/version.hpp"
 
 namespace pilebed {
-namespace {
 
-double now_s() {
+double now_seconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
+
+RunLog::RunLog(const std::string& path, std::string stage, double t0, bool append)
+    : stage_(std::move(stage)), t0_(t0) {
+  f_ = std::fopen(path.c_str(), append ? "a" : "w");
+  if (!f_) throw InputError(path, "--log", "a writable run log path");
+}
+
+RunLog::~RunLog() {
+  if (f_) std::fclose(f_);
+}
+
+void RunLog::operator()(const std::string& line) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "[%s %8.1fs] ", stage_.c_str(), now_seconds() - t0_);
+  std::cerr << buf << line << "\n";
+  std::fprintf(f_, "%s %s%s\n", iso8601_utc_now().c_str(), buf, line.c_str());
+  std::fflush(f_);
+}
+
+namespace {
+
+double now_s() { return now_seconds(); }
 
 // "<dir>/.<name>.finishing/": where finish() prepares the output before it appears under its name.
 std::filesystem::path finishing_dir_for(const std::string& out) {
@@ -155,8 +176,7 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
     p.replace_extension(".log");
     logpath = p.string();
   }
-  log_ = std::fopen(logpath.c_str(), opt_.resume ? "a" : "w");
-  if (!log_) throw InputError(logpath, "--log", "a writable run log path");
+  log_ = std::make_unique<RunLog>(logpath, stage_, t0_, opt_.resume);
   if (!opt_.study.study.empty() && opt_.index.empty() && opt_.record.empty())
     throw InputError(opt_.out, "--study", "--index or --record beside it (a study's variants are rows of an index)");
   if (!opt_.index.empty() || !opt_.record.empty()) {
@@ -202,7 +222,6 @@ StageRun::~StageRun() {
     } catch (...) {
     }
   }
-  if (log_) std::fclose(log_);
 }
 
 Provenance StageRun::provenance() const { return make_provenance(stage_, scene_.digest, input_digest_, seed_); }
@@ -220,13 +239,13 @@ RunOptions StageRun::run_options(std::int64_t total_steps, const std::string& ph
 }
 
 void StageRun::log(const std::string& line) {
+  if (log_) {
+    (*log_)(line);
+    return;
+  }
   char buf[64];
   std::snprintf(buf, sizeof buf, "[%s %8.1fs] ", stage_.c_str(), now_s() - t0_);
   std::cerr << buf << line << "\n";
-  if (log_) {
-    std::fprintf(log_, "%s %s%s\n", iso8601_utc_now().c_str(), buf, line.c_str());
-    std::fflush(log_);
-  }
 }
 
 void StageRun::finish(const World& w0, const StageState& state, std::int64_t steps, const std::vector<Metric>& metrics,

@@ -60,6 +60,23 @@ struct PileInput {
 };
 PileInput read_pile_input(const std::string& path, const std::string& expected_stage);
 
+// The run log: each line to stderr and to the log file, prefixed with the stage and the wall time since t0
+// (seconds of the steady clock, now_seconds()); the file's lines begin with the UTC time.
+class RunLog {
+ public:
+  RunLog(const std::string& path, std::string stage, double t0, bool append);
+  ~RunLog();
+  RunLog(const RunLog&) = delete;
+  RunLog& operator=(const RunLog&) = delete;
+  void operator()(const std::string& line);
+
+ private:
+  std::string stage_;
+  double t0_;
+  std::FILE* f_ = nullptr;
+};
+double now_seconds();
+
 // One run of a stage: scene, threads, log, provenance and the index row.
 class StageRun {
  public:
@@ -96,7 +113,7 @@ class StageRun {
   std::int64_t run_id_ = 0;
   bool done_ = false;
   double t0_ = 0;
-  std::FILE* log_ = nullptr;
+  std::unique_ptr<RunLog> log_;
 };
 
 }  // namespace pilebed
