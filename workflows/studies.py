@@ -295,9 +295,13 @@ def run_studies(a):
                     break
             if ok:
                 print(f"studies: {n} {tag['variant']}: done", flush=True)
-        timing[n] = timing.get(n, 0.0) + (time.monotonic() - t0)
-        with open(timing_path, "w") as f:
-            json.dump(timing, f, indent=1)
+            # After every variant, so that a study stopped and resumed across sessions keeps the time of
+            # every pass (a variant found done costs nothing and adds almost nothing).
+            t1 = time.monotonic()
+            timing[n] = timing.get(n, 0.0) + (t1 - t0)
+            t0 = t1
+            with open(timing_path, "w") as f:
+                json.dump(timing, f, indent=1)
         with open(f"{R.dir}/stopped.json", "w") as f:
             json.dump(R.stopped, f, indent=1)
     return R, table, timing
