@@ -35,9 +35,6 @@
 namespace pilebed {
 namespace {
 
-double now_s() { return now_seconds(); }
-
-
 struct Options {
   std::string outlines;            // --outlines
   std::optional<int> generate;     // --generate N
@@ -205,7 +202,7 @@ void finish_index_row(Index& index, std::int64_t run_id, const Options& cli, con
 }
 
 int run(const Options& cli) {
-  const double t0 = now_s();
+  const double t0 = now_seconds();
   if (cli.threads > 0) omp_set_num_threads(cli.threads);
   // Refuse an unwritable output before any work: no wasted fits, no partial files.
   h5::check_output_path(cli.out);
@@ -239,9 +236,9 @@ int run(const Options& cli) {
         (generated ? " (generator seed " + std::to_string(gen.seed) + ")" : " (" + set.source_digest + ")") + ", " +
         std::to_string(set.outlines.size()) + " grains, fit seed " + std::to_string(fopt.seed) + ", restarts " +
         std::to_string(fopt.restarts) + ", threads " + std::to_string(threads));
-    const double t_fit = now_s();
+    const double t_fit = now_seconds();
     set.fits = fit_parallel(set.outlines, fopt);
-    const double fit_s = now_s() - t_fit;
+    const double fit_s = now_seconds() - t_fit;
     const Means m = means(set.fits);
     print_table(set.outlines, set.fits, m);
     char buf[256];
@@ -256,7 +253,7 @@ int run(const Options& cli) {
     const std::string staged =
         index ? (out_path.parent_path() / ("." + out_path.filename().string() + ".finishing")).string() : cli.out;
     write_shapes(staged, set);
-    const double wall = now_s() - t0;
+    const double wall = now_seconds() - t0;
 
     if (index) finish_index_row(*index, run_id, cli, set, m, fit_s, wall, staged);
     std::snprintf(buf, sizeof buf, "done: %zu grains in %.1f s -> %s", set.fits.size(), wall, cli.out.c_str());
@@ -268,7 +265,7 @@ int run(const Options& cli) {
       try {
         RunFinish fin;
         fin.message = e.what();
-        fin.wall_time_s = now_s() - t0;
+        fin.wall_time_s = now_seconds() - t0;
         index->finish_run(run_id, RunStatus::failed, fin);
       } catch (...) {
         // The original error is the one to report; a failure to record it must not replace it.

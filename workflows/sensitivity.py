@@ -48,6 +48,13 @@ def meta(path):
         return json.loads(raw.decode() if isinstance(raw, bytes) else raw)
 
 
+def reported_at_01D(lm):
+    """A loaded state's reported pile (the layout's reported pipe, by position in its pipes) and its forces at
+    settlement 0.1 D."""
+    k = int(lm["piles"]["reported"])
+    return k, lm["load"]["summary"]["piles"][k]["at_0.1D"]
+
+
 def overburden(path, tip_y, width):
     """Vertical stress of the free soil above the tip level, Σ m g / chamber width (N/m² per metre of
     thickness): what a bearing-capacity factor is measured against."""
@@ -134,8 +141,7 @@ def main():
                 other = f"{bed_dir}/sens/{a.single_from}/loaded.h5"
                 if not os.path.exists(other):
                     sys.exit(f"sensitivity: --single-from {a.single_from}: no single pile loaded at {other}")
-                om = meta(other)
-                op = om["load"]["summary"]["piles"][int(om["piles"]["reported"])]["at_0.1D"]
+                _, op = reported_at_01D(meta(other))
                 single = op["R_p"] + op["R_s"]
             for case in a.cases:
                 layout, frozen_plug = CASES[case]
@@ -163,9 +169,7 @@ def main():
                     json.dump(wall, open(timing, "w"))
                 lm = meta(f"{cc}/loaded.h5")
                 im = meta(f"{ci}/installed.h5")
-                piles = lm["load"]["summary"]["piles"]
-                k = int(lm["piles"]["reported"])  # the layout's reported pipe (position in its pipes)
-                pile = piles[k]["at_0.1D"]
+                k, pile = reported_at_01D(lm)
                 plug = im["install"]["plug"][k]
                 mt = metrics(index, "load")
                 ch = lm["piles"]["chamber"]

@@ -64,7 +64,7 @@ def exact(v):
 
 def study_table(scene, limits):
     """The studies: name -> (first stage the knob acts on, [(value, [overrides])], reference value, what the
-    reference means, speed_only). `limits` holds the base runs' dt_limit per stage."""
+    reference means, speed_only). `limits` holds the base runs' dt_limit per stage, or is None (no dt study)."""
     pile, cure, load, parts = scene["pile"], scene["cure"], scene["load"], scene["particles"]
     rate = load["rate"]
     rates = sorted({0.1, 0.3, rate / 2, rate, 2 * rate})
@@ -88,9 +88,10 @@ def study_table(scene, limits):
                       "the longest hold", False),
         "load_rate": ("load", [(v, [f"load.rate={fmt_value(v)}"]) for v in rates], min(rates),
                       "the slowest loading", False),
-        "dt": ("install", [(f, [f"pile.dt={exact(f * (limits['install'] or 0))}", f"cure.dt={exact(f * (limits['cure'] or 0))}",
-                                f"load.dt={exact(f * (limits['load'] or 0))}"]) for f in dt_f], min(dt_f),
-               "the smallest step (fraction of the largest the guard accepts)", False),
+        # Only where the base runs recorded their largest steps (limits is None otherwise).
+        **({"dt": ("install", [(f, [f"pile.dt={exact(f * limits['install'])}", f"cure.dt={exact(f * limits['cure'])}",
+                                    f"load.dt={exact(f * limits['load'])}"]) for f in dt_f], min(dt_f),
+                   "the smallest step (fraction of the largest the guard accepts)", False)} if limits else {}),
         # Finer grains are lighter: every step scales with the size (the critical step goes as √(m/k) ∝ size
         # in 2D), coarser ones keep the scale's.
         "particle_scale": ("deposit", [(k, [f"particles.size_min={fmt_value(k * parts['size_min'])}",
@@ -247,12 +248,11 @@ def studies_of_base(R, case, build):
     """The study table for the base case this index holds: its scene and its stages' largest steps."""
     scene = base_scene(R.index, case, build)
     limits = {s: metric(R.index, s, case, "dt_limit", build, required=False) for s in ["install", "cure", "load"]}
-    table = study_table(scene, limits)
     if any(v is None for v in limits.values()):
         # A base case made by a build that did not record its stages' largest step (a --base-variant's).
         print(f"studies: {R.index}: the base runs record no dt_limit, so the dt study is left out", flush=True)
-        table.pop("dt")
-    return table
+        limits = None
+    return study_table(scene, limits)
 
 
 def run_studies(a):

@@ -41,8 +41,6 @@ void RunLog::operator()(const std::string& line) {
 
 namespace {
 
-double now_s() { return now_seconds(); }
-
 // "<dir>/.<name>.finishing/": where finish() prepares the output before it appears under its name.
 std::filesystem::path finishing_dir_for(const std::string& out) {
   const std::filesystem::path p(out);
@@ -157,7 +155,7 @@ PileInput read_pile_input(const std::string& path, const std::string& expected_s
 }
 
 StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::move(stage)), opt_(opt) {
-  t0_ = now_s();
+  t0_ = now_seconds();
   scene_ = opt_.scene_path.empty() ? default_scene(opt_.overrides) : load_scene(opt_.scene_path, opt_.overrides);
   seed_ = opt_.seed.value_or(scene_.seed);
   if (opt_.threads > 0) omp_set_num_threads(opt_.threads);
@@ -238,15 +236,7 @@ RunOptions StageRun::run_options(std::int64_t total_steps, const std::string& ph
   return o;
 }
 
-void StageRun::log(const std::string& line) {
-  if (log_) {
-    (*log_)(line);
-    return;
-  }
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "[%s %8.1fs] ", stage_.c_str(), now_s() - t0_);
-  std::cerr << buf << line << "\n";
-}
+void StageRun::log(const std::string& line) { (*log_)(line); }
 
 void StageRun::finish(const World& w0, const StageState& state, std::int64_t steps, const std::vector<Metric>& metrics,
                       const std::vector<Capacity>& capacities, const std::vector<std::string>& rolling) {
@@ -263,7 +253,7 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
   const std::string staged = (finishing / out.filename()).string();
   write_checkpoint(staged, w, provenance(), state);
   write_xdmf(staged);
-  const double wall = now_s() - t0_;
+  const double wall = now_seconds() - t0_;
   const Ledger& L = w.ledger;
   char buf[256];
   std::snprintf(buf, sizeof buf, "ledger: W %.6g J, dEpot %.6g, dEkin %.6g, dEstrain %.6g, Dvisc %.6g, Dfric %.6g, err %.3g J (%.3g%%)",
@@ -306,7 +296,7 @@ void StageRun::fail(const std::string& message) {
   if (index_) {
     RunFinish f;
     f.message = message;
-    f.wall_time_s = now_s() - t0_;
+    f.wall_time_s = now_seconds() - t0_;
     index_->finish_run(run_id_, RunStatus::failed, f);
     g_failed_run = FailedRun{opt_.record.empty() ? opt_.index : opt_.record, !opt_.record.empty(), run_id_};
   }
