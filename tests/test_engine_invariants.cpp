@@ -8,6 +8,7 @@
 #include <random>
 
 #include "core/base/error.hpp"
+#include "core/engine/pair_forces.hpp"
 #include "scenes.hpp"
 
 using namespace pilebed;
@@ -281,4 +282,48 @@ TEST(Guards, NonFiniteStateStopsTheRunNamingTheBody) {
     EXPECT_EQ(e.step(), step0 + 1) << e.what();
     EXPECT_NE(std::string(e.what()).find("body 17"), std::string::npos) << e.what();
   }
+}
+
+// The four-lane AVX2 kernel of the element–element forces and the scalar one give the same bits, on a scene
+// that takes every path of the kernel: touching and apart pairs (a jammed bed that moves), sticking and
+// sliding (a second material of low friction, so that lanes also differ in their parameters), springs
+// released on separation, and driven elements doing work (kinematic discs pressed into the bed, fixed ones
+// beside it).
+TEST(SimdKernel, VectorAndScalarKernelsGiveIdenticalBits) {
+  if (!vector_kernel_available()) GTEST_SKIP() << "this CPU has no AVX2: only the scalar kernel runs here";
+  auto scene = [] {
+    World w = dense(true, 11);
+    const ContactParams slick = law(3.0e8, 0.5e8, 300, 100, 0.1);
+    const ContactParams mixed = law(4.5e8, 0.8e8, 380, 150, 0.25);
+    w.set_materials(2, {kBearing, mixed, mixed, slick});
+    for (std::size_t k = 0; k < w.n_elements(); k += 3) w.el[k].mat = 1;
+    for (int i = 0; i < 6; ++i) {
+      const int id = add_disc(w, 0.3 + 0.2 * i, 2.68, 0.05, 2640, BodyKind::Kinematic);  // just above the top
+      w.bvy[w.body_slot[id]] = -3.0;
+      add_disc(w, 0.25 + 0.4 * i, -0.035, 0.04, 2640, BodyKind::Fixed);  // pressing into the bottom row
+    }
+    return w;
+  };
+  std::vector<double> s[2];
+  Ledger l[2];
+  std::vector<ContactRecord> rec[2];
+  for (int vec : {0, 1}) {
+    set_vector_kernel(vec == 1);
+    EXPECT_EQ(vector_kernel_enabled(), vec == 1);
+    World w = scene();
+    advance(w, 3000);
+    evaluate_ledger(w);
+    s[vec] = state_by_id(w);
+    l[vec] = w.ledger;
+    rec[vec] = w.contact_records();
+    if (vec == 0) {
+      EXPECT_GT(w.retired_fric + w.ledger.d_fric, 0.0);
+      EXPECT_NE(w.ledger.w_bnd, 0.0);  // the driven discs did work: their lanes were taken
+    }
+  }
+  set_vector_kernel(true);
+  EXPECT_TRUE(same_bits(s[0], s[1]));
+  EXPECT_EQ(std::memcmp(&l[0], &l[1], sizeof(Ledger)), 0);
+  ASSERT_EQ(rec[0].size(), rec[1].size());
+  EXPECT_EQ(std::memcmp(rec[0].data(), rec[1].data(), rec[0].size() * sizeof(ContactRecord)), 0);
 }

@@ -56,4 +56,12 @@ inline double apply_contact_law(const ContactParams& p, double nx, double ny, do
   return ft;
 }
 
+// A contact whose pair has come apart: whatever the tangential spring still held is released (booked as
+// friction), and the force cleared.
+inline void release_contact(Contact& c, ContactForce& f, double ks) {
+  if (c.fs != 0) c.d_fric += c.fs * c.fs / (2 * ks);
+  c.fs = 0;
+  f = ContactForce{};
+}
+
 }  // namespace pilebed

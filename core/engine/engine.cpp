@@ -1,12 +1,14 @@
 #include "core/engine/engine.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 
 #include "core/engine/contact_law.hpp"
+#include "core/engine/pair_forces.hpp"
 #include "core/base/error.hpp"
 #include "core/base/format.hpp"
 
@@ -147,56 +149,19 @@ void begin_step(World& w) {
   after_drift(w, dmax2);
 }
 
-inline void separated(Contact& c, ContactForce& f, double ks) {
-  // Whatever the tangential spring still held is released on separation.
-  if (c.fs != 0) c.d_fric += c.fs * c.fs / (2 * ks);
-  c.fs = 0;
-  f = ContactForce{};
-}
-
-// Element–element contacts. Returns 1 if one exceeded the overlap limit.
-// Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (40 B) and forces
-// (32 B) and reads two element lines.
+// Element–element contacts (pair_forces.cpp), in blocks of contacts shared out among the threads: the
+// vector kernel where the CPU has it, the scalar one otherwise, the same bits either way. Returns 1 if one
+// exceeded the overlap limit.
 int element_pair_forces(World& w, double dt_hist) {
-  const double ratio = w.params.max_overlap_ratio;
+  constexpr std::int64_t kBlock = 512;
   const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
-  Contact* C = w.contacts.data();
-  ContactForce* F = w.cforce.data();
-  const ElemHot* E = w.el.data();
-  const ContactParams* PT = w.pair_table.data();
-  const int nm = w.n_mat;
+  const std::int64_t nblocks = (ncc + kBlock - 1) / kBlock;
+  const bool vec = vector_kernel_enabled();
   int bad = 0;
 #pragma omp parallel for schedule(static) reduction(| : bad)
-  for (std::int64_t k = 0; k < ncc; ++k) {
-    Contact& c = C[k];
-    const ElemHot& ea = E[c.a];
-    const ElemHot& eb = E[c.b];
-    const double dx = eb.x - ea.x, dy = eb.y - ea.y;
-    const double rs = ea.r + eb.r;
-    const double d2 = dx * dx + dy * dy;
-    if (d2 >= rs * rs) {
-      if (c.fs != 0 || F[k].fx != 0 || F[k].fy != 0) separated(c, F[k], PT[ea.mat * nm + eb.mat].ks);
-      continue;
-    }
-    const double d = std::sqrt(d2);
-    const double inv = 1.0 / d;
-    const double nx = dx * inv, ny = dy * inv;
-    const double delta = rs - d;
-    const double arm_a = ea.r - 0.5 * delta, arm_b = eb.r - 0.5 * delta;
-    // Contact-point velocities: v + ω × r, with r = +arm_a n for a and −arm_b n for b.
-    const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
-    const double vbx = eb.vx + eb.w * arm_b * ny, vby = eb.vy - eb.w * arm_b * nx;
-    const double ft = apply_contact_law(PT[ea.mat * nm + eb.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[k]);
-    F[k].ta = arm_a * ft;
-    F[k].tb = arm_b * ft;
-    if (ea.driven | eb.driven) {
-      // Work done on the system by a driven body: its contact force on the other
-      // side times its own contact-point velocity.
-      const double pw = (eb.driven ? F[k].fx * vbx + F[k].fy * vby : 0.0) -
-                        (ea.driven ? F[k].fx * vax + F[k].fy * vay : 0.0);
-      c.w_bnd += pw * dt_hist;
-    }
-    bad |= delta > ratio * std::min(ea.r, eb.r);
+  for (std::int64_t blk = 0; blk < nblocks; ++blk) {
+    const std::int64_t k0 = blk * kBlock, k1 = std::min(ncc, k0 + kBlock);
+    bad |= vec ? pair_forces_avx2(w, dt_hist, k0, k1) : pair_forces_scalar(w, dt_hist, k0, k1);
   }
   return bad;
 }
@@ -226,7 +191,7 @@ int element_segment_forces(World& w, double dt_hist) {
     const double rs = ea.r + sg.half_t;
     const double d2 = dx * dx + dy * dy;
     if (d2 >= rs * rs || !(d2 > 0)) {
-      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], PT[ea.mat * nm + sg.mat].ks);
+      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) release_contact(c, F[q], PT[ea.mat * nm + sg.mat].ks);
       continue;
     }
     const double d = std::sqrt(d2);
@@ -264,7 +229,7 @@ int element_plane_forces(World& w, double dt_hist) {
     const Plane& pl = PL[c.b];
     const double dist = (ea.x - pl.px) * pl.nx + (ea.y - pl.py) * pl.ny;
     if (dist >= ea.r) {
-      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) separated(c, F[q], PT[ea.mat * nm + pl.mat].ks);
+      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) release_contact(c, F[q], PT[ea.mat * nm + pl.mat].ks);
       continue;
     }
     const double nx = -pl.nx, ny = -pl.ny;
@@ -309,13 +274,15 @@ double gather_kick(World& w, bool kick, bool fuse) {
         for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
           const std::int32_t ent = P.adj[q];
           const ContactForce& f = P.F[ent >> 1];
-          // Side b receives −F (negation is exact: the same bits as a product with −1) and its own
-          // torque: selects, not branches, since the side is random.
-          const bool side_b = ent & 1;
-          const double cfx = f.fx, cfy = f.fy;
-          ex += side_b ? -cfx : cfx;
-          ey += side_b ? -cfy : cfy;
-          et += side_b ? f.tb : f.ta;
+          // Side b receives −F and its own torque. The side is random, so no branch: the sign bit is
+          // flipped by an exclusive or (negation exactly, the same bits as −x) and the torque picked by a
+          // mask (a conditional here compiled to a jump, mispredicted half the time).
+          const std::uint64_t side_b = static_cast<std::uint64_t>(ent & 1);
+          const std::uint64_t flip = side_b << 63, pick_b = 0 - side_b;
+          ex += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fx) ^ flip);
+          ey += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fy) ^ flip);
+          et += std::bit_cast<double>((std::bit_cast<std::uint64_t>(f.ta) & ~pick_b) |
+                                      (std::bit_cast<std::uint64_t>(f.tb) & pick_b));
         }
         const double rx = P.el[k].x - bx, ry = P.el[k].y - by;
         fx += ex;

@@ -1,0 +1,32 @@
+#pragma once
+// Element–element contact forces, the hot loop of a step (engine.cpp calls it; nothing else should).
+//
+// Two kernels give the same bits: the scalar one (any CPU) and a four-lane AVX2 one, chosen at run time
+// where the CPU has AVX2. The vector kernel does the scalar one's operations, in its order, on four contacts
+// at once: IEEE add, subtract, multiply, divide and square root round the same in a vector lane as in a
+// scalar register, no fused multiply-add is formed (-ffp-contract=off, and AVX2 alone has none), and the
+// branches of the scalar kernel (touching or apart, sticking or sliding, driven or not) become selects
+// between outcomes computed both ways. The build stays free of -march flags: the binary runs anywhere, and
+// the results do not depend on which kernel ran (test: SimdKernel.*).
+#include <cstdint>
+
+#include "core/engine/world.hpp"
+
+namespace pilebed {
+
+// Contacts [k0, k1) of the element–element range, scalar. Returns 1 if one exceeded the overlap limit.
+int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1);
+
+// The same, four contacts at a time (a remainder below four goes to the scalar kernel). Only where
+// vector_kernel_available(); elsewhere it runs the scalar kernel.
+int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1);
+
+// Whether this CPU runs the AVX2 kernel.
+bool vector_kernel_available();
+
+// Whether the step uses the vector kernel where available (default on). For tests and benchmarks: off forces
+// the scalar kernel. Process-wide; not state (it changes no bit).
+void set_vector_kernel(bool on);
+bool vector_kernel_enabled();
+
+}  // namespace pilebed
