@@ -49,9 +49,7 @@ int main(int argc, char** argv) {
     RunOptions ro = run.run_options(ph.steps);
     ro.after_step = ph.after_step;
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
-    if (rr.resumed) run.log("resumed at step " + std::to_string(rr.resumed_at));
-    run.log("where the time went: " + describe(rr.times) + "; peak resident memory " + fmt("%.0f", peak_resident_mib()) +
-            " MiB");
+    run.ran(rr);
     const LoadSummary s = end_load(w, L, st);
 
     run.log("tip resistance (kN/m):\n" + format_load_table(s, L));

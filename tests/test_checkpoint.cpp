@@ -849,15 +849,19 @@ TEST(RunLoop, ResumedRunEqualsUninterrupted) {
 
   TempDir dir;
   const std::string roll = dir / "installed.partial.h5";
+  double crashed_wall = 0;
   {
     World w = run_scene();
     StageState st;
     RunOptions o = quiet(n, 100, roll);
     o.after_step = [](World& w, StageState& s) {
       record(w, s);
+      if (w.step == 350) std::this_thread::sleep_for(std::chrono::milliseconds(200));  // a cost to carry over
       if (w.step == 730) throw Crash{};
     };
+    const auto t0 = std::chrono::steady_clock::now();
     EXPECT_THROW(run_steps(w, o, st, test_provenance()), Crash);
+    crashed_wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
   ASSERT_TRUE(fs::exists(roll));
   EXPECT_EQ(read_checkpoint(roll, "install", true).world.step, 700);
@@ -866,6 +870,10 @@ TEST(RunLoop, ResumedRunEqualsUninterrupted) {
   StageState st;
   const RunResult r = resume_or_start(w, st, test_provenance(), quiet(n, 100, roll), true);
   EXPECT_TRUE(r.resumed);
+  // The wall time of the crashed attempt up to its checkpoint at step 700: the pause at step 350 and at
+  // most the whole attempt, as the test's own clock measured it.
+  EXPECT_GE(r.earlier_wall_s, 0.2);
+  EXPECT_LE(r.earlier_wall_s, crashed_wall);
   EXPECT_EQ(r.resumed_at, 700);
   EXPECT_EQ(r.end_step, n);
   EXPECT_EQ(r.checkpoints, 4);  // 800, 900, 1000, 1100

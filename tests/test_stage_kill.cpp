@@ -256,7 +256,7 @@ std::vector<std::string> run_record(const fs::path& db, const std::string& run_i
   const std::pair<const char*, std::string> parts[] = {
       {"run", "SELECT stage, status, steps, seed, scene_digest, input_digest FROM runs WHERE run_id = " + run_id},
       // What measures the machine, not the run (wall and phase times, peak memory), is left out.
-      {"metric", "SELECT name, value, unit FROM metrics WHERE run_id = " + run_id + " AND name <> 'wall_time' AND name <> 'peak_rss_mib' AND name NOT LIKE 'time\\_%' ESCAPE '\\' ORDER BY name"},
+      {"metric", "SELECT name, value, unit FROM metrics WHERE run_id = " + run_id + " AND name NOT LIKE 'wall\\_time%' ESCAPE '\\' AND name <> 'peak_rss_mib' AND name NOT LIKE 'time\\_%' ESCAPE '\\' ORDER BY name"},
       {"capacity", "SELECT pile_index, role, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe, R_t FROM capacities "
                    "WHERE run_id = " + run_id + " ORDER BY pile_index, kind"},
       {"ledger", "SELECT step, time_s, E_pot, E_kin, E_strain, D_visc, D_fric, W_boundary, err_abs, err_rel FROM ledger "

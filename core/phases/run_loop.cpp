@@ -138,6 +138,7 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
   const std::int64_t start = range.start, target = range.target;
 
   RunResult res;
+  res.earlier_wall_s = state.meta[kLoopKey].value("wall_s", 0.0);
   res.start_step = start;
   res.resumed_at = w.step;
   prepare(w);
@@ -168,6 +169,8 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
       if (by_steps || by_time) {
         rp.created.clear();
         const Clock::time_point tc = Clock::now();
+        // The cost so far travels with the checkpoint (the loop record, erased at the end: no output holds it).
+        state.meta[kLoopKey]["wall_s"] = res.earlier_wall_s + std::chrono::duration<double>(tc - t0).count();
         write_checkpoint(opt.checkpoint_path, w, rp, state);
         last_ckpt = Clock::now();
         res.times.checkpoint += std::chrono::duration<double>(last_ckpt - tc).count();

@@ -75,7 +75,11 @@ struct RunResult {
   std::int64_t resumed_at = 0;    // world step at which this process began stepping
   std::int64_t end_step = 0;
   std::int64_t checkpoints = 0;   // rolling checkpoints written by this process
-  double wall_s = 0;
+  double wall_s = 0;              // this process's
+  // Wall time the interrupted attempts had spent up to the rolling checkpoint this run resumed from (the
+  // loop record carries it; the work lost after that checkpoint is done again and counted once). 0 unless
+  // resumed: wall_s + earlier_wall_s is the run's cost.
+  double earlier_wall_s = 0;
 };
 
 // "<dir>/<stem>.partial.h5" for an output "<dir>/<stem>.h5".

@@ -13,6 +13,8 @@
 
 #include "core/engine/engine.hpp"
 #include "core/base/error.hpp"
+#include "core/base/format.hpp"
+#include "core/base/progress.hpp"
 #include "pilebed/version.hpp"
 
 namespace pilebed {
@@ -238,6 +240,14 @@ RunOptions StageRun::run_options(std::int64_t total_steps, const std::string& ph
 
 void StageRun::log(const std::string& line) { (*log_)(line); }
 
+void StageRun::ran(const RunResult& rr) {
+  if (rr.resumed)
+    log("resumed at step " + std::to_string(rr.resumed_at) + " (" + fmt("%.1f", rr.earlier_wall_s) +
+        " s of wall time before it)");
+  log("where the time went: " + describe(rr.times) + "; peak resident memory " + fmt("%.0f", peak_resident_mib()) + " MiB");
+  earlier_wall_ += rr.earlier_wall_s;
+}
+
 void StageRun::finish(const World& w0, const StageState& state, std::int64_t steps, const std::vector<Metric>& metrics,
                       const std::vector<Capacity>& capacities, const std::vector<std::string>& rolling) {
   World& w = const_cast<World&>(w0);
@@ -253,7 +263,7 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
   const std::string staged = (finishing / out.filename()).string();
   write_checkpoint(staged, w, provenance(), state);
   write_xdmf(staged);
-  const double wall = now_seconds() - t0_;
+  const double wall = now_seconds() - t0_ + earlier_wall_;
   const Ledger& L = w.ledger;
   char buf[256];
   std::snprintf(buf, sizeof buf, "ledger: W %.6g J, dEpot %.6g, dEkin %.6g, dEstrain %.6g, Dvisc %.6g, Dfric %.6g, err %.3g J (%.3g%%)",
@@ -268,6 +278,7 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
     m.push_back({"energy_err_rel", L.err_rel, "-"});
     m.push_back({"energy_err_abs", L.err_abs, "J"});
     m.push_back({"wall_time", wall, "s"});
+    if (earlier_wall_ > 0) m.push_back({"wall_time_earlier_attempts", earlier_wall_, "s"});
     m.push_back({"world_elements", static_cast<double>(w.el.size()), "-"});  // every element stepped (element-steps/s)
     m.push_back({"dt", w.params.dt, "s"});
     m.push_back({"dt_limit", w.params.dt_safety * critical_dt(w).dt_crit, "s"});
@@ -287,7 +298,11 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
   fsync_folder(out.parent_path());
   for (const std::string& r : rolling) std::filesystem::remove(r), std::filesystem::remove(xdmf_path_for(r));
   done_ = true;
-  std::snprintf(buf, sizeof buf, "done: %lld steps in %.1f s -> %s", static_cast<long long>(steps), wall, opt_.out.c_str());
+  if (earlier_wall_ > 0)
+    std::snprintf(buf, sizeof buf, "done: %lld steps in %.1f s (%.1f s of them before the resume) -> %s",
+                  static_cast<long long>(steps), wall, earlier_wall_, opt_.out.c_str());
+  else
+    std::snprintf(buf, sizeof buf, "done: %lld steps in %.1f s -> %s", static_cast<long long>(steps), wall, opt_.out.c_str());
   log(buf);
 }
 
@@ -296,7 +311,7 @@ void StageRun::fail(const std::string& message) {
   if (index_) {
     RunFinish f;
     f.message = message;
-    f.wall_time_s = now_seconds() - t0_;
+    f.wall_time_s = now_seconds() - t0_ + earlier_wall_;
     index_->finish_run(run_id_, RunStatus::failed, f);
     g_failed_run = FailedRun{opt_.record.empty() ? opt_.index : opt_.record, !opt_.record.empty(), run_id_};
   }

@@ -95,6 +95,9 @@ class StageRun {
 
   // A line to stderr and the run log, prefixed with the stage and the wall time.
   void log(const std::string& line);
+  // After a stepping loop: logs where its time went (and the step it resumed at), and counts the wall time
+  // of interrupted attempts before the resume into the run's wall time.
+  void ran(const RunResult& rr);
 
   // Writes the final checkpoint (and its XDMF sidecar), records the run as ok
   // with its ledger, metrics and capacities. The rolling files are removed after.
@@ -113,6 +116,7 @@ class StageRun {
   std::int64_t run_id_ = 0;
   bool done_ = false;
   double t0_ = 0;
+  double earlier_wall_ = 0;  // wall seconds of interrupted attempts this run resumed from
   std::unique_ptr<RunLog> log_;
 };
 
