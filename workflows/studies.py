@@ -321,18 +321,32 @@ def cell(x, f="{:.4g}"):
     return "–" if x is None else f.format(x)
 
 
+def converged(r, rows, ok):
+    """r meets `ok`, and so does every other setting between it and the reference (values in between, both
+    ends included): a knob converges towards its most accurate setting, so a setting that passes while a more
+    accurate one fails passes by chance (on the study scale the curing study's 0.1 s lands within 2% of 3 s
+    while 0.5 s and 1 s miss by 13% and 11%), and is no recommendation."""
+    if not ok(r):
+        return False
+    ref = next((x for x in rows if x["reference"] == "1"), None)
+    v, vr = num(r["value"]), num(ref["value"]) if ref else None
+    if v is None or vr is None:
+        return True
+    lo, hi = min(v, vr), max(v, vr)
+    return all(ok(x) for x in rows if x is not ref and num(x["value"]) is not None and lo <= num(x["value"]) <= hi)
+
+
 def recommend(rows, speed_only):
-    """The cheapest variant that meets the criteria (speed-only knobs: that changes R_t by round-off at most)."""
-    good = []
-    for r in rows:
+    """The cheapest variant that meets the criteria, with every setting between it and the reference
+    (speed-only knobs: that changes R_t by round-off at most)."""
+    def ok(r):
         if r["failed_runs"] not in ("0", "") or num(r["R_t"]) is None:
-            continue
+            return False
         if speed_only:
             d = num(r["dR_t_vs_reference"])
-            if d is not None and abs(d) <= 1e-9:
-                good.append(r)
-        elif r["quasi_static"] == "1":
-            good.append(r)
+            return d is not None and abs(d) <= 1e-9
+        return r["quasi_static"] == "1"
+    good = [r for r in rows if converged(r, rows, ok)]
     return min(good, key=lambda r: num(r["wall_time_s"])) if good else None
 
 
@@ -397,7 +411,8 @@ def report(a, R, table, timing):
                        f"{why.replace('|', '/')[:200]} |")
         best = recommend(rs, speed_only)
         if best:
-            line = (f"Cheapest setting that meets the criteria: **{best['variant']}** ({num(best['wall_time_s']):.1f} s, "
+            line = (f"Cheapest setting that meets the criteria, with every setting between it and the reference: "
+                    f"**{best['variant']}** ({num(best['wall_time_s']):.1f} s, "
                     f"ΔR_t {num(best['dR_t_vs_reference']):+.2%} against the reference).")
             if best["reference"] == "1":
                 line = (f"Only the reference (**{best['variant']}**, {num(best['wall_time_s']):.1f} s) meets the "
@@ -500,10 +515,13 @@ def pool_rows(per_seed):
 
 def pooled_recommend(rows, n_beds):
     """The cheapest variant run on every bed, stopped on none, whose 95% interval of the change against the
-    reference lies within the quasi-static criterion and whose energy error stays within its bound."""
-    good = [r for r in rows if r["reference"] != "1" and r["beds"] == n_beds and r["stopped_beds"] == 0 and
-            r["dR_t_ci_lo"] is not None and -QS_TOL <= r["dR_t_ci_lo"] and r["dR_t_ci_hi"] <= QS_TOL and
-            r["energy_err_max"] is not None and r["energy_err_max"] <= ENERGY_TOL]
+    reference lies within the quasi-static criterion and whose energy error stays within its bound, with
+    every setting between it and the reference (converged)."""
+    def ok(r):
+        return (r["beds"] == n_beds and r["stopped_beds"] == 0 and r["dR_t_ci_lo"] is not None and
+                -QS_TOL <= r["dR_t_ci_lo"] and r["dR_t_ci_hi"] <= QS_TOL and
+                r["energy_err_max"] is not None and r["energy_err_max"] <= ENERGY_TOL)
+    good = [r for r in rows if r["reference"] != "1" and converged(r, rows, ok)]
     return min(good, key=lambda r: r["wall_time_s_mean"]) if good else None
 
 
