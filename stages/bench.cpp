@@ -18,6 +18,7 @@
 #include "core/engine/bench_bed.hpp"
 #include "core/engine/engine.hpp"
 #include "core/base/digest.hpp"
+#include "core/engine/pair_forces.hpp"
 #include "core/base/error.hpp"
 #include "pilebed/version.hpp"
 
@@ -111,9 +112,10 @@ std::pair<double, std::string> time_threads(const Setting& s, int t) {
   const std::size_t mid = order[order.size() / 2];
   const double med = r[mid];
   const Run& m = runs[mid];
-  std::printf("pilebed %s threads=%d steps=%ld elements=%zu bodies=%zu contacts=%zu rebuilds=%ld element_steps_per_s=%.4g"
-              " (min %.4g, max %.4g over %d) state=%s\n",
-              s.opt.clumps ? "clumps" : "discs", t, s.steps, m.elements, m.bodies, m.contacts, m.rebuilds, med,
+  std::printf("pilebed %s threads=%d kernel=%s steps=%ld elements=%zu bodies=%zu contacts=%zu rebuilds=%ld "
+              "element_steps_per_s=%.4g (min %.4g, max %.4g over %d) state=%s\n",
+              s.opt.clumps ? "clumps" : "discs", t, vector_kernel_enabled() ? "avx2" : "scalar", s.steps, m.elements,
+              m.bodies, m.contacts, m.rebuilds, med,
               r[order.front()], r[order.back()], s.repeats, m.state.c_str());
   const StepTimes& T = m.times;
   const double tot = T.neighbour + T.forces + T.integrate + T.guards;
@@ -158,7 +160,7 @@ int main(int argc, char** argv) {
   s.bed = "../shared/bench/bed47k.csv";
   s.steps = 2000;
   std::vector<int> threads{1};
-  bool compare = false;
+  bool compare = false, scalar_too = false;
   std::string lammps_script;
   app.add_option("--bed", s.bed, "bed CSV (x,y,r,vx,vy,omega)")->capture_default_str();
   app.add_option("--steps", s.steps, "steps to time")->capture_default_str()->check(CLI::PositiveNumber);
@@ -166,6 +168,8 @@ int main(int argc, char** argv) {
   app.add_option("--repeats", s.repeats, "runs per setting; the median is printed")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--clumps", s.opt.clumps, "pair touching discs into ≈23,500 two-disc clumps");
   app.add_flag("--compare-lammps", compare, "also run the LAMMPS baseline (if lmp is installed) and print ratios");
+  app.add_flag("--scalar-too", scalar_too,
+               "also time the first thread count with the scalar force kernel, check the same bits and print the ratio");
   app.add_option("--lammps-script", lammps_script, "baseline script (default: lammps_baseline.sh beside the bed)");
   app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
   if (const int rc = pilebed::parse_stage_cli(app, argc, argv); rc >= 0) return rc;
@@ -184,6 +188,18 @@ int main(int argc, char** argv) {
     if (rates.size() > 1)
       std::printf("speedup %d->%d threads: %.3f\n", rates.front().first, rates.back().first,
                   rates.back().second / rates.front().second);
+    if (scalar_too && vector_kernel_enabled()) {
+      set_vector_kernel(false);
+      const auto [rate, state] = time_threads(s, threads.front());
+      set_vector_kernel(true);
+      if (state != state0)
+        throw Error("the scalar kernel ended in another state (" + state + ") than the vector kernel (" + state0 +
+                    "): the kernels differ in their bits");
+      std::printf("kernel avx2/scalar at %d thread(s): %.3f (the same final state, %s)\n", threads.front(),
+                  rates.front().second / rate, state.c_str());
+    } else if (scalar_too) {
+      std::printf("kernel: this CPU has no AVX2, only the scalar kernel runs\n");
+    }
     if (compare) compare_with_lammps(s, rates, lammps_script);
   } catch (const Error& e) {
     std::cerr << "pilebed-bench: " << e.what() << "\n";
