@@ -336,6 +336,14 @@ def converged(r, rows, ok):
     return all(ok(x) for x in rows if x is not ref and num(x["value"]) is not None and lo <= num(x["value"]) <= hi)
 
 
+def work(r):
+    """A variant's cost in element-steps (its runs' steps times the elements they stepped): unlike its wall
+    time, the same on any machine, under any load and for any build, so variants run at different times
+    compare (the wall times of one study may span builds and sessions)."""
+    rate, wall = num(r.get("element_steps_per_s")), num(r.get("wall_time_s"))
+    return rate * wall if rate is not None and wall is not None else None
+
+
 def recommend(rows, speed_only):
     """The cheapest variant that meets the criteria, with every setting between it and the reference
     (speed-only knobs: that changes R_t by round-off at most)."""
@@ -346,8 +354,8 @@ def recommend(rows, speed_only):
             d = num(r["dR_t_vs_reference"])
             return d is not None and abs(d) <= 1e-9
         return r["quasi_static"] == "1"
-    good = [r for r in rows if converged(r, rows, ok)]
-    return min(good, key=lambda r: num(r["wall_time_s"])) if good else None
+    good = [r for r in rows if converged(r, rows, ok) and work(r) is not None]
+    return min(good, key=work) if good else None
 
 
 def report(a, R, table, timing):
@@ -366,7 +374,8 @@ def report(a, R, table, timing):
     out = [f"# Speed against accuracy — scale `{a.scale}`" + (f", bed seed {a.seed}" if a.seed else ""), "",
            f"Index `{R.index}`; every number is `pilebed-query --index {R.index} studies` (also `studies.csv`). Cost: "
            "wall time and steps of the stages the variant ran itself (it branches from the deepest checkpoint it "
-           "shares with the base case), on " + f"{a.threads} thread(s). R_t = R_p + R_s of the reported pile at 0.1 D "
+           "shares with the base case), on " + f"{a.threads} thread(s); the recommendations compare element-steps "
+           "(steps times elements stepped), which do not depend on the machine, its load or the build. R_t = R_p + R_s of the reported pile at 0.1 D "
            f"(Table 2's sum), kN/m. ΔR_t: against the study's reference (its most accurate setting), and the "
            f"largest against the variants at half and at double the value. Quasi-static: both within {QS_TOL:.0%}, "
            f"energy error within {ENERGY_TOL:.0%}, nothing stopped.", ""]
@@ -411,12 +420,13 @@ def report(a, R, table, timing):
                        f"{why.replace('|', '/')[:200]} |")
         best = recommend(rs, speed_only)
         if best:
-            line = (f"Cheapest setting that meets the criteria, with every setting between it and the reference: "
-                    f"**{best['variant']}** ({num(best['wall_time_s']):.1f} s, "
-                    f"ΔR_t {num(best['dR_t_vs_reference']):+.2%} against the reference).")
+            line = (f"Cheapest setting (fewest element-steps) that meets the criteria, with every setting between "
+                    f"it and the reference: **{best['variant']}** ({work(best):.3g} element-steps, "
+                    f"{num(best['wall_time_s']):.1f} s, ΔR_t {num(best['dR_t_vs_reference']):+.2%} against the "
+                    "reference).")
             if best["reference"] == "1":
-                line = (f"Only the reference (**{best['variant']}**, {num(best['wall_time_s']):.1f} s) meets the "
-                        "criteria on this bed.")
+                line = (f"Only the reference (**{best['variant']}**, {work(best):.3g} element-steps, "
+                        f"{num(best['wall_time_s']):.1f} s) meets the criteria on this bed.")
             elif (floor_rt is not None and not speed_only and first in ("deposit", "install")
                   and abs(num(best["dR_t_vs_reference"])) < floor_rt):
                 # The replicates differ from the installation on: a knob that acts there or earlier is read
@@ -508,6 +518,7 @@ def pool_rows(per_seed):
             "dR_t_mean": mean, "dR_t_sd": sd, "dR_t_ci_lo": None if half is None else mean - half,
             "dR_t_ci_hi": None if half is None else mean + half,
             "wall_time_s_mean": statistics.mean(wt) if wt else None,
+            "work_mean": statistics.mean(wk) if (wk := [x for x in (work(r) for _, r in items) if x is not None]) else None,
             "energy_err_max": max(err) if err else None,
         }
     return out
@@ -521,8 +532,8 @@ def pooled_recommend(rows, n_beds):
         return (r["beds"] == n_beds and r["stopped_beds"] == 0 and r["dR_t_ci_lo"] is not None and
                 -QS_TOL <= r["dR_t_ci_lo"] and r["dR_t_ci_hi"] <= QS_TOL and
                 r["energy_err_max"] is not None and r["energy_err_max"] <= ENERGY_TOL)
-    good = [r for r in rows if r["reference"] != "1" and converged(r, rows, ok)]
-    return min(good, key=lambda r: r["wall_time_s_mean"]) if good else None
+    good = [r for r in rows if r["reference"] != "1" and converged(r, rows, ok) and r["work_mean"] is not None]
+    return min(good, key=lambda r: r["work_mean"]) if good else None
 
 
 def pooled_report(a, seeds, table):
@@ -582,7 +593,8 @@ def pooled_report(a, seeds, table):
             line = ("The resolution of one bed, over the beds: the replicates' mean changes of R_t, " +
                     ", ".join(f"{x:+.1%}" for x in sds) + "." if sds else "–")
         elif best:
-            line = (f"Cheapest setting whose interval lies within ±{QS_TOL:.0%}: **{best['variant']}** "
+            line = (f"Cheapest setting (fewest element-steps) whose interval lies within ±{QS_TOL:.0%}: "
+                    f"**{best['variant']}** "
                     f"({best['wall_time_s_mean']:.1f} s, ΔR_t {best['dR_t_mean']:+.1%} "
                     f"[{best['dR_t_ci_lo']:+.1%}, {best['dR_t_ci_hi']:+.1%}]).")
         else:
