@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <utility>
 
 #include "core/engine/contact_law.hpp"
 #include "core/engine/pair_forces.hpp"
@@ -112,17 +113,21 @@ inline double kick_drift_body(const BodyPass& P, std::int64_t b) {
   return 0;  // fixed: nothing moves
 }
 
+// The speed of a kinematic body (0 for the others): the walls' bound on their displacement since the last
+// rebuild grows by the largest of them.
+inline double kinematic_speed(const BodyPass& P, std::int64_t b) {
+  return P.kind[b] == BodyKind::Kinematic ? std::hypot(P.vx[b], P.vy[b]) : 0.0;
+}
+
 using StepClock = std::chrono::steady_clock;
 inline double seconds_since(StepClock::time_point t0) {
   return std::chrono::duration<double>(StepClock::now() - t0).count();
 }
 
 // After the drift: walls follow their bodies, and the skin test decides on a rebuild.
-void after_drift(World& w, double dmax2) {
-  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
-  double vk = 0;
-  for (std::int64_t b = 0; b < nb; ++b)
-    if (w.bkind[b] == BodyKind::Kinematic) vk = std::max(vk, std::hypot(w.bvx[b], w.bvy[b]));
+// vk: the largest speed of a kinematic body, found by the drift pass (a serial sweep over every body for
+// it was 2% of a 2-thread step).
+void after_drift(World& w, double dmax2, double vk) {
   w.seg_ref_disp += vk * w.params.dt;
   for (Segment& sg : w.segs) {
     const int b = w.body_slot[sg.body];
@@ -143,10 +148,14 @@ void begin_step(World& w) {
   const BodyPass P(w);
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   double dmax2 = 0;
-#pragma omp parallel for schedule(static) reduction(max : dmax2)
-  for (std::int64_t b = 0; b < nb; ++b) dmax2 = std::max(dmax2, kick_drift_body(P, b));
+  double vk = 0;
+#pragma omp parallel for schedule(static) reduction(max : dmax2, vk)
+  for (std::int64_t b = 0; b < nb; ++b) {
+    dmax2 = std::max(dmax2, kick_drift_body(P, b));
+    vk = std::max(vk, kinematic_speed(P, b));
+  }
   w.times.integrate += seconds_since(t0);
-  after_drift(w, dmax2);
+  after_drift(w, dmax2, vk);
 }
 
 // Element–element contacts (pair_forces.cpp), in blocks of contacts shared out among the threads: the
@@ -259,12 +268,13 @@ bool compute_forces(World& w, double dt_hist) {
 // then the second half-kick, while the body is in cache. With `fuse`, the next
 // step's first half-kick and drift follow in the same pass (the same operations
 // in the same order as begin_step, so fusing changes no bit; it saves a sweep
-// over the body arrays). Returns the squared skin displacement when fused.
-double gather_kick(World& w, bool kick, bool fuse) {
+// over the body arrays). Returns, when fused, the squared skin displacement and the largest kinematic speed
+// (after_drift's inputs).
+std::pair<double, double> gather_kick(World& w, bool kick, bool fuse) {
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   const BodyPass P(w);
-  double dmax2 = 0;
-#pragma omp parallel for schedule(static) reduction(max : dmax2)
+  double dmax2 = 0, vk = 0;
+#pragma omp parallel for schedule(static) reduction(max : dmax2, vk)
   for (std::int64_t b = 0; b < nb; ++b) {
     if (P.kind[b] == BodyKind::Dynamic) {
       double fx = 0, fy = 0, tq = 0;
@@ -306,9 +316,12 @@ double gather_kick(World& w, bool kick, bool fuse) {
         P.om[b] = om;
       }
     }
-    if (fuse) dmax2 = std::max(dmax2, kick_drift_body(P, b));
+    if (fuse) {
+      dmax2 = std::max(dmax2, kick_drift_body(P, b));
+      vk = std::max(vk, kinematic_speed(P, b));
+    }
   }
-  return dmax2;
+  return {dmax2, vk};
 }
 
 [[noreturn]] void report_overlap(const World& w) {
@@ -444,7 +457,7 @@ void finish_step(World& w, bool fuse) {
   const auto t1 = StepClock::now();
   w.times.forces += std::chrono::duration<double>(t1 - t0).count();
   fuse = fuse && !bad;
-  const double dmax2 = gather_kick(w, true, fuse);
+  const auto [dmax2, vk] = gather_kick(w, true, fuse);
   ++w.step;
   w.time += w.params.dt;
   w.times.integrate += seconds_since(t1);
@@ -454,7 +467,7 @@ void finish_step(World& w, bool fuse) {
     guards(w);
     w.times.guards += seconds_since(t2);
   }
-  if (fuse) after_drift(w, dmax2);
+  if (fuse) after_drift(w, dmax2, vk);
 }
 
 }  // namespace
