@@ -126,7 +126,7 @@ inline double seconds_since(StepClock::time_point t0) {
 
 // After the drift: walls follow their bodies, and the skin test decides on a rebuild.
 // vk: the largest speed of a kinematic body, found by the drift pass (a serial sweep over every body for
-// it was 2% of a 2-thread step).
+// it was about 1% of a one-thread step, and serial on two).
 void after_drift(World& w, double dmax2, double vk) {
   w.seg_ref_disp += vk * w.params.dt;
   for (Segment& sg : w.segs) {
@@ -286,7 +286,7 @@ std::pair<double, double> gather_kick(World& w, bool kick, bool fuse) {
           const ContactForce& f = P.F[ent >> 1];
           // Side b receives −F and its own torque. The side is random, so no branch: the sign bit is
           // flipped by an exclusive or (negation exactly, the same bits as −x) and the torque picked by a
-          // mask (a conditional here compiled to a jump, mispredicted half the time).
+          // mask (a conditional here compiled to a jump on the random side).
           const std::uint64_t side_b = static_cast<std::uint64_t>(ent & 1);
           const std::uint64_t flip = side_b << 63, pick_b = 0 - side_b;
           ex += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fx) ^ flip);
