@@ -539,16 +539,15 @@ const Ledger& evaluate_ledger(World& w) {
     ek += 0.5 * w.bm[b] * (w.bvx[b] * w.bvx[b] + w.bvy[b] * w.bvy[b]) + 0.5 * w.bI[b] * w.bw[b] * w.bw[b];
   }
   // Each contact's spring energy on its own (in parallel: the geometry's square roots are most of the
-  // ledger's cost), then every sum in key order, one thread: the same bits on any thread count.
+  // ledger's cost), then every sum in key order, one thread: the same bits on any thread count. A contact
+  // apart keeps 0, and adding +0 to the sum (never below +0) changes no bit.
   const std::int64_t nc = static_cast<std::int64_t>(w.contacts.size());
-  std::vector<double> strain(static_cast<std::size_t>(nc));
-  std::vector<unsigned char> touching(static_cast<std::size_t>(nc));
+  std::vector<double> strain(static_cast<std::size_t>(nc), 0.0);
 #pragma omp parallel for schedule(static)
   for (std::int64_t k = 0; k < nc; ++k) {
     const std::size_t kk = static_cast<std::size_t>(k);
     const Contact& c = w.contacts[kk];
     const ContactGeometry g = contact_geometry(w, kk);
-    touching[kk] = g.touching;
     if (!g.touching) continue;
     const int mb = kk < w.n_cc ? w.el[c.b].mat : kk < w.n_cc + w.n_cs ? w.segs[c.b].mat : w.planes[c.b].mat;
     const ContactParams& p = w.pair(w.el[c.a].mat, mb);
@@ -560,7 +559,7 @@ const Ledger& evaluate_ledger(World& w) {
     dv += c.d_visc;
     df += c.d_fric;
     wb += c.w_bnd;
-    if (touching[k]) es += strain[k];
+    es += strain[k];
   }
   L.e_pot = ep; L.e_kin = ek; L.e_strain = es;
   // Cumulative terms are stored as totals since the start of the run; the
