@@ -111,6 +111,9 @@ PhaseTimes deposit_times(const World& w, double checkpoint_s, double total_s) {
   times.forces = w.times.forces;
   times.integrate = w.times.integrate;
   times.guards = w.times.guards;
+  times.rebuilds = w.times.rebuilds;
+  times.steps = w.times.steps;
+  times.candidate_steps = w.times.candidate_steps;
   times.checkpoint = checkpoint_s;
   times.total = total_s;
   return times;

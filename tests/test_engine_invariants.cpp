@@ -9,6 +9,7 @@
 
 #include "core/base/error.hpp"
 #include "core/engine/pair_forces.hpp"
+#include "core/phases/run_loop.hpp"
 #include "scenes.hpp"
 
 using namespace pilebed;
@@ -326,4 +327,30 @@ TEST(SimdKernel, VectorAndScalarKernelsGiveIdenticalBits) {
   EXPECT_EQ(std::memcmp(&l[0], &l[1], sizeof(Ledger)), 0);
   ASSERT_EQ(rec[0].size(), rec[1].size());
   EXPECT_EQ(std::memcmp(rec[0].data(), rec[1].data(), rec[0].size() * sizeof(ContactRecord)), 0);
+}
+
+// The skin's trade as the run log reports it: rebuilds and candidate contacts, against the skin test's
+// closed form. Two discs 0.21 m apart (centres; gap 0.01 m < skin 0.02 m: one candidate pair, never
+// touching) drift together at 0.7 m/s without gravity. The list is rebuilt when dmax + dmax > skin, i.e. after
+// k drifts with 2·k·0.7·dt > 0.02: k = 143 (142.86 rounded up; no tie), so 1,500 steps hold 10 rebuilds, and
+// every step has exactly one candidate.
+TEST(StepCounts, RebuildsAndCandidatesFollowTheSkinTest) {
+  World w = one_material(law(1e6, 1e6, 0, 0, 0.5), 1e-4);
+  w.params.gy = 0;
+  w.params.skin = 0.02;
+  add_disc(w, 0, 0, 0.1, 1000);
+  add_disc(w, 0, 0.21, 0.1, 1000);
+  w.bvx[0] = w.bvx[1] = 0.7;
+  advance(w, 1500);
+  EXPECT_EQ(w.times.steps, 1500);
+  EXPECT_EQ(w.times.rebuilds, 10);
+  EXPECT_EQ(w.times.candidate_steps, 1500);
+  PhaseTimes t;
+  t.total = 1;
+  t.rebuilds = w.times.rebuilds;
+  t.steps = w.times.steps;
+  t.candidate_steps = w.times.candidate_steps;
+  EXPECT_NE(describe(t).find("contact list rebuilt 10 times in 1500 steps (one per 150), 1 candidate contacts a step"),
+            std::string::npos)
+      << describe(t);
 }

@@ -139,6 +139,7 @@ void after_drift(World& w, double dmax2, double vk) {
     const auto t0 = StepClock::now();
     rebuild_contacts(w);
     w.times.neighbour += seconds_since(t0);
+    w.times.rebuilds += 1;
   }
 }
 
@@ -455,6 +456,8 @@ void finish_step(World& w, bool fuse) {
   const auto t0 = StepClock::now();
   const bool bad = compute_forces(w, w.params.dt);
   const auto t1 = StepClock::now();
+  w.times.steps += 1;
+  w.times.candidate_steps += static_cast<double>(w.contacts.size());
   w.times.forces += std::chrono::duration<double>(t1 - t0).count();
   fuse = fuse && !bad;
   const auto [dmax2, vk] = gather_kick(w, true, fuse);

@@ -118,6 +118,9 @@ void engine_times(const StepTimes& now, const StepTimes& start, PhaseTimes& t) {
   t.forces = now.forces - start.forces;
   t.integrate = now.integrate - start.integrate;
   t.guards = now.guards - start.guards;
+  t.rebuilds = now.rebuilds - start.rebuilds;
+  t.steps = now.steps - start.steps;
+  t.candidate_steps = now.candidate_steps - start.candidate_steps;
 }
 
 }  // namespace
@@ -206,7 +209,12 @@ std::string describe(const PhaseTimes& t) {
     const double pct = t.total > 0 ? 100 * sec / t.total : 0;
     out += std::string(name) + " " + fmt("%.0f", pct) + "% (" + fmt("%.3g", sec) + " s)";
   }
-  return out + " of " + fmt("%.4g", t.total) + " s";
+  out += " of " + fmt("%.4g", t.total) + " s";
+  if (t.steps > 0)
+    out += "; contact list rebuilt " + fmt("%.0f", t.rebuilds) + " times in " + fmt("%.0f", t.steps) + " steps" +
+           (t.rebuilds > 0 ? " (one per " + fmt("%.0f", t.steps / t.rebuilds) + ")" : std::string()) + ", " +
+           fmt("%.0f", t.candidate_steps / t.steps) + " candidate contacts a step on average";
+  return out;
 }
 
 RunResult resume_or_start(World& w, StageState& state, const Provenance& prov, const RunOptions& opt, bool resume) {

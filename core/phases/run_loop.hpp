@@ -62,8 +62,10 @@ struct PhaseTimes {
   double ledger = 0;      // energy ledger rows of the stage's series
   double checkpoint = 0;  // rolling checkpoints
   double total = 0;       // the whole loop; what the parts leave is progress lines and bookkeeping
+  double rebuilds = 0, steps = 0, candidate_steps = 0;  // the engine's counts over the loop (StepTimes)
 };
-// "forces 45% (12.3 s), integrate 30%, ..., other 1%" in decreasing order, then the total.
+// "forces 45% (12.3 s), integrate 30%, ..., other 1%" in decreasing order, then the total, then the contact
+// list's rebuilds and mean candidate count (what the Verlet skin trades).
 std::string describe(const PhaseTimes& t);
 // The same as index metrics (time_<phase>_s), with the process's peak resident memory (peak_rss_mib).
 std::vector<Metric> phase_metrics(const PhaseTimes& t);
