@@ -326,6 +326,16 @@ TEST(WorkflowStudies, BranchedFromASensitivityVariantsCases) {
                            " --seeds 1 --variant ct 'pile.wall_model=capsule_tip' --threads 1 --out '" +
                            (runs / "sens").string() + "'" + common + log;
   ASSERT_EQ(std::system(sens.c_str()), 0) << "see " << runs << ".log";
+  // The variant's table, one row for its one bed, renamed into place (no part file left beside it).
+  {
+    std::ifstream csv(runs / "sens" / "sensitivity.csv");
+    std::string line;
+    int lines = 0;
+    while (std::getline(csv, line)) ++lines;
+    EXPECT_EQ(lines, 2);
+    EXPECT_FALSE(fs::exists(runs / "sens" / "sensitivity.csv.part"));
+    EXPECT_FALSE(fs::exists(runs / "sens" / "sensitivity.md.part"));
+  }
   const std::string st = "cd '" PILEBED_SOURCE_DIR "' && OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/studies.py"
                          " --seed 1 --base-variant ct 'pile.wall_model=capsule_tip' --studies load_rate" + common + log;
   ASSERT_EQ(std::system(st.c_str()), 0) << "see " << runs << ".log";

@@ -82,6 +82,49 @@ def stats(v):
     return m, s
 
 
+def write_tables(a, rows, final):
+    """sensitivity.csv and .md over the rows so far (rewritten after every case, so a study that runs for
+    days shows its finished beds; the last call, final, prints the table)."""
+    if not rows:
+        return
+    seeds = sorted({r["seed"] for r in rows})
+    # Each file is written beside its name and renamed over it: a reader never sees half a table.
+    with open(f"{a.out}/sensitivity.csv.part", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(f"{a.out}/sensitivity.csv.part", f"{a.out}/sensitivity.csv")
+    cols = [("R_p", 1e-3, "%.0f"), ("R_s", 1e-3, "%.0f"), ("R_t", 1e-3, "%.0f"), ("R_p_over_R_ps", 1, "%.2f"),
+            ("group_ratio", 1, "%.2f"),
+            ("R_p_over_R_t", 1, "%.2f"),
+            ("R_p_cap_over_R_t", 1, "%.2f"), ("ring_share", 1, "%.2f"), ("ifr_last_D", 1, "%.2f"),
+            ("D_over_d50", 1, "%.1f"), ("sigma_v", 1e-3, "%.0f"), ("N_q", 1, "%.1f"), ("wall_s", 1, "%.0f")]
+    lines = [f"Cases {', '.join(a.cases)}, reported pile (single or centre of the row), {a.scale} scale, mean ± sample standard deviation over the beds (seeds "
+             f"{', '.join(map(str, seeds))}); forces kN/m at settlement 0.1 D; R_t = R_p + R_s + R_fe (eq. 6), R_p_over_R_ps = R_p / (R_p + R_s) as the study's Table 2 sums it (0.90 there, 85–90% in the text); group_ratio = (R_p + R_s) over the single pile's of the same variant and bed (study: open 0.81, closed 0.68); IFR over the last diameter of driving; "
+             "wall time of install + cure + load in seconds; sigma_v (kPa) is the weight of the free soil above the tip level "
+             "per chamber width, N_q = (R_p + R_s) / (D sigma_v) the bearing factor the run realised (the study: "
+             "28,412 kN/m / (1 m · 378 kPa) = 75, with 5 m at 68 kN/m³ over 2 m at 19 kN/m³).", "",
+             "| variant | case | beds | " + " | ".join(c for c, _, _ in cols) + " | plug modes | overrides |",
+             "|---|---|---|" + "---|" * len(cols) + "---|---|"]
+    for name, _ in a.variant:
+        for case in a.cases:
+            rs = [r for r in rows if r["variant"] == name and r["case"] == case]
+            if not rs:
+                continue
+            cells = []
+            for c, sc, fm in cols:
+                m, s = stats([r[c] for r in rs])
+                cells.append((fm % (sc * m)) + " ± " + (fm % (sc * s)))
+            modes = ", ".join(r["plug_mode"] for r in rs)
+            lines.append(f"| {name} | {case} | {len(rs)} | " + " | ".join(cells) + f" | {modes} | `{rs[0]['overrides']}` |")
+    with open(f"{a.out}/sensitivity.md.part", "w") as f:
+        f.write("\n".join(lines) + "\n")
+    os.replace(f"{a.out}/sensitivity.md.part", f"{a.out}/sensitivity.md")
+    if final:
+        print("\n".join(lines))
+
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scale", default="demo")
@@ -195,34 +238,8 @@ def main():
                 print(f"{name} {case} seed {seed}: R_p/R_t {rows[-1]['R_p_over_R_t']:.3f}, R_t {1e-3 * pile['R_t']:.0f} kN/m, "
                       f"ratio {rows[-1]['group_ratio']:.3f}, ring {pile['ring_share']:.3f}, IFR {plug['ifr_last_D']:.2f} "
                       f"({plug['mode']})", flush=True)
-    with open(f"{a.out}/sensitivity.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-        w.writeheader()
-        w.writerows(rows)
-    cols = [("R_p", 1e-3, "%.0f"), ("R_s", 1e-3, "%.0f"), ("R_t", 1e-3, "%.0f"), ("R_p_over_R_ps", 1, "%.2f"),
-            ("group_ratio", 1, "%.2f"),
-            ("R_p_over_R_t", 1, "%.2f"),
-            ("R_p_cap_over_R_t", 1, "%.2f"), ("ring_share", 1, "%.2f"), ("ifr_last_D", 1, "%.2f"),
-            ("D_over_d50", 1, "%.1f"), ("sigma_v", 1e-3, "%.0f"), ("N_q", 1, "%.1f"), ("wall_s", 1, "%.0f")]
-    lines = [f"Cases {', '.join(a.cases)}, reported pile (single or centre of the row), {a.scale} scale, mean ± sample standard deviation over the beds (seeds "
-             f"{', '.join(map(str, a.seeds))}); forces kN/m at settlement 0.1 D; R_t = R_p + R_s + R_fe (eq. 6), R_p_over_R_ps = R_p / (R_p + R_s) as the study's Table 2 sums it (0.90 there, 85–90% in the text); group_ratio = (R_p + R_s) over the single pile's of the same variant and bed (study: open 0.81, closed 0.68); IFR over the last diameter of driving; "
-             "wall time of install + cure + load in seconds; sigma_v (kPa) is the weight of the free soil above the tip level "
-             "per chamber width, N_q = (R_p + R_s) / (D sigma_v) the bearing factor the run realised (the study: "
-             "28,412 kN/m / (1 m · 378 kPa) = 75, with 5 m at 68 kN/m³ over 2 m at 19 kN/m³).", "",
-             "| variant | case | beds | " + " | ".join(c for c, _, _ in cols) + " | plug modes | overrides |",
-             "|---|---|---|" + "---|" * len(cols) + "---|---|"]
-    for name, _ in a.variant:
-        for case in a.cases:
-            rs = [r for r in rows if r["variant"] == name and r["case"] == case]
-            cells = []
-            for c, sc, fm in cols:
-                m, s = stats([r[c] for r in rs])
-                cells.append((fm % (sc * m)) + " ± " + (fm % (sc * s)))
-            modes = ", ".join(r["plug_mode"] for r in rs)
-            lines.append(f"| {name} | {case} | {len(rs)} | " + " | ".join(cells) + f" | {modes} | `{rs[0]['overrides']}` |")
-    open(f"{a.out}/sensitivity.md", "w").write("\n".join(lines) + "\n")
-    print("\n".join(lines))
-
+                write_tables(a, rows, final=False)
+    write_tables(a, rows, final=True)
 
 if __name__ == "__main__":
     main()
