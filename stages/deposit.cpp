@@ -107,13 +107,7 @@ DepositHooks deposit_hooks(StageRun& run, const Provenance& prov, const std::str
 // settling checks) as other.
 PhaseTimes deposit_times(const World& w, double checkpoint_s, double total_s) {
   PhaseTimes times;
-  times.neighbour = w.times.neighbour;
-  times.forces = w.times.forces;
-  times.integrate = w.times.integrate;
-  times.guards = w.times.guards;
-  times.rebuilds = w.times.rebuilds;
-  times.steps = w.times.steps;
-  times.candidate_steps = w.times.candidate_steps;
+  engine_times(w.times, StepTimes{}, times);
   times.checkpoint = checkpoint_s;
   times.total = total_s;
   return times;

@@ -347,9 +347,7 @@ TEST(StepCounts, RebuildsAndCandidatesFollowTheSkinTest) {
   EXPECT_EQ(w.times.candidate_steps, 1500);
   PhaseTimes t;
   t.total = 1;
-  t.rebuilds = w.times.rebuilds;
-  t.steps = w.times.steps;
-  t.candidate_steps = w.times.candidate_steps;
+  engine_times(w.times, StepTimes{}, t);
   EXPECT_NE(describe(t).find("contact list rebuilt 10 times in 1500 steps (one per 150), 1 candidate contacts a step"),
             std::string::npos)
       << describe(t);

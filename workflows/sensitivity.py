@@ -17,6 +17,7 @@ standard deviation over the beds; n beds stated).
 """
 import argparse
 import csv
+import io
 import json
 import math
 import os
@@ -82,18 +83,25 @@ def stats(v):
     return m, s
 
 
+def write_replace(path, text):
+    """The file under its name only once it is whole (written beside it, then renamed over it)."""
+    tmp = f"{path}.part"
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
 def write_tables(a, rows, final):
     """sensitivity.csv and .md over the rows so far (rewritten after every case, so a study that runs for
     days shows its finished beds; the last call, final, prints the table)."""
     if not rows:
         return
     seeds = sorted({r["seed"] for r in rows})
-    # Each file is written beside its name and renamed over it: a reader never sees half a table.
-    with open(f"{a.out}/sensitivity.csv.part", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(f"{a.out}/sensitivity.csv.part", f"{a.out}/sensitivity.csv")
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
+    w.writeheader()
+    w.writerows(rows)
+    write_replace(f"{a.out}/sensitivity.csv", buf.getvalue())
     cols = [("R_p", 1e-3, "%.0f"), ("R_s", 1e-3, "%.0f"), ("R_t", 1e-3, "%.0f"), ("R_p_over_R_ps", 1, "%.2f"),
             ("group_ratio", 1, "%.2f"),
             ("R_p_over_R_t", 1, "%.2f"),
@@ -117,12 +125,9 @@ def write_tables(a, rows, final):
                 cells.append((fm % (sc * m)) + " ± " + (fm % (sc * s)))
             modes = ", ".join(r["plug_mode"] for r in rs)
             lines.append(f"| {name} | {case} | {len(rs)} | " + " | ".join(cells) + f" | {modes} | `{rs[0]['overrides']}` |")
-    with open(f"{a.out}/sensitivity.md.part", "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(f"{a.out}/sensitivity.md.part", f"{a.out}/sensitivity.md")
+    write_replace(f"{a.out}/sensitivity.md", "\n".join(lines) + "\n")
     if final:
         print("\n".join(lines))
-
 
 
 def main():

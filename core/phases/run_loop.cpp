@@ -112,6 +112,8 @@ void step_stretch(World& w, const RunOptions& opt, StageState& state, const Loop
   advance(w, n);
 }
 
+}  // namespace
+
 // The engine's phases over this run: its clocks now less their values at the start.
 void engine_times(const StepTimes& now, const StepTimes& start, PhaseTimes& t) {
   t.neighbour = now.neighbour - start.neighbour;
@@ -122,8 +124,6 @@ void engine_times(const StepTimes& now, const StepTimes& start, PhaseTimes& t) {
   t.steps = now.steps - start.steps;
   t.candidate_steps = now.candidate_steps - start.candidate_steps;
 }
-
-}  // namespace
 
 std::string rolling_path_for(const std::string& output_path) {
   std::filesystem::path p(output_path);

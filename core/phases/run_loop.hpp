@@ -67,6 +67,9 @@ struct PhaseTimes {
 // "forces 45% (12.3 s), integrate 30%, ..., other 1%" in decreasing order, then the total, then the contact
 // list's rebuilds and mean candidate count (what the Verlet skin trades).
 std::string describe(const PhaseTimes& t);
+// The engine's phases and counts over a run: its StepTimes now less their values at the start (a
+// default-constructed start: since the world was made).
+void engine_times(const StepTimes& now, const StepTimes& start, PhaseTimes& t);
 // The same as index metrics (time_<phase>_s), with the process's peak resident memory (peak_rss_mib).
 std::vector<Metric> phase_metrics(const PhaseTimes& t);
 
