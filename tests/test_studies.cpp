@@ -9,7 +9,9 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <cstdio>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <sstream>
 #include <string>
@@ -335,6 +337,60 @@ TEST(WorkflowStudies, BranchedFromASensitivityVariantsCases) {
     EXPECT_EQ(lines, 2);
     EXPECT_FALSE(fs::exists(runs / "sens" / "sensitivity.csv.part"));
     EXPECT_FALSE(fs::exists(runs / "sens" / "sensitivity.md.part"));
+  }
+  // A bed run elsewhere joins the table through its row (--rows-from): a second bed with R_t 3 kN/m above
+  // this one's gives the mean and sample spread of the two, R + 1.5 and 3/sqrt(2) = 2.1 kN/m, computed here.
+  {
+    std::ifstream csv(runs / "sens" / "sensitivity.csv");
+    std::string header, row;
+    std::getline(csv, header);
+    std::getline(csv, row);
+    auto split = [](const std::string& line) {
+      std::vector<std::string> out;
+      std::stringstream ss(line.substr(0, line.find('\r')));  // the csv module ends rows with CR LF
+      for (std::string f; std::getline(ss, f, ',');) out.push_back(f);
+      return out;
+    };
+    const std::vector<std::string> names = split(header);
+    std::vector<std::string> f = split(row);
+    ASSERT_EQ(f.size(), names.size()) << row;
+    const auto col = [&](const std::string& n) {
+      return static_cast<std::size_t>(std::find(names.begin(), names.end(), n) - names.begin());
+    };
+    for (const char* n : {"seed", "R_t", "overrides"}) ASSERT_LT(col(n), names.size()) << n << " in " << header;
+    const double rt = std::stod(f[col("R_t")]);
+    auto line = [&](const std::string& seed, const std::string& overrides) {
+      std::vector<std::string> g = f;
+      g[col("seed")] = seed;
+      g[col("R_t")] = std::to_string(rt + 3000.0);
+      g[col("overrides")] = overrides;
+      std::string out;
+      for (std::size_t i = 0; i < g.size(); ++i) out += (i ? "," : "") + g[i];
+      return out;
+    };
+    std::ofstream(runs / "bed2.csv") << header << "\n" << line("2", f[col("overrides")]) << "\n";
+    std::ofstream(runs / "other.csv") << header << "\n" << line("2", "pile.wall_model=capsule") << "\n";
+    auto again = [&](const std::string& rows) {
+      return "cd '" PILEBED_SOURCE_DIR "' && OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/sensitivity.py"
+             " --seeds 1 --variant ct 'pile.wall_model=capsule_tip' --threads 1 --out '" +
+             (runs / "merged").string() + "' --rows-from '" + (runs / rows).string() + "'" + common;
+    };
+    ASSERT_EQ(std::system((again("bed2.csv") + log).c_str()), 0) << "see " << runs << ".log";
+    std::ifstream md(runs / "merged" / "sensitivity.md");
+    std::string text((std::istreambuf_iterator<char>(md)), std::istreambuf_iterator<char>());
+    char want[64];
+    std::snprintf(want, sizeof want, "%.0f ± %.0f |", 1e-3 * rt + 1.5, 3.0 / std::sqrt(2.0));
+    EXPECT_NE(text.find("| ct | single_open | 2 |"), std::string::npos) << text;
+    EXPECT_NE(text.find(want), std::string::npos) << "expected R_t " << want << " in\n" << text;
+    EXPECT_NE(text.find("seeds 1, 2"), std::string::npos) << text;
+    // A row of another variant's overrides is refused, naming the file and the field.
+    const std::string refused = again("other.csv") + " > '" + runs.string() + ".err' 2>&1";
+    EXPECT_NE(std::system(refused.c_str()), 0);
+    std::ifstream err(runs.string() + ".err");
+    std::string msg((std::istreambuf_iterator<char>(err)), std::istreambuf_iterator<char>());
+    EXPECT_NE(msg.find("other.csv: line 2: overrides: expected 'pile.wall_model=capsule_tip'"), std::string::npos) << msg;
+    std::error_code ec;
+    fs::remove(runs.string() + ".err", ec);
   }
   const std::string st = "cd '" PILEBED_SOURCE_DIR "' && OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/studies.py"
                          " --seed 1 --base-variant ct 'pile.wall_model=capsule_tip' --studies load_rate" + common + log;

@@ -14,6 +14,13 @@ size, chamber width) take --bed-set overrides: they get their own beds (SEED fol
 
 Writes <out>/sensitivity.csv (one row per variant and bed) and <out>/sensitivity.md (mean ± sample
 standard deviation over the beds; n beds stated).
+
+A study whose beds were run on different machines (a bed's runs gone, its row kept) goes on with
+--rows-from: the per-bed rows of an earlier sensitivity.csv of the same variants join the tables; a bed this
+run computes takes its row from the run.
+
+    /usr/bin/python3 workflows/sensitivity.py --scale fine --seeds 3 --variant … \
+        --rows-from workflows/validation/fine/sensitivity.csv --out DIR
 """
 import argparse
 import csv
@@ -83,6 +90,51 @@ def stats(v):
     return m, s
 
 
+# One row of sensitivity.csv, in its column order; every other column is a number.
+FIELDS = ["variant", "case", "seed", "R_p", "R_s", "R_t", "R_p_over_R_t", "R_p_cap_over_R_t", "R_p_over_R_ps",
+          "group_ratio", "ring_share", "ifr_last_D", "plug_mode", "plr", "D_over_d50", "sigma_v", "N_q", "wall_s",
+          "overrides"]
+TEXT_FIELDS = {"variant", "case", "plug_mode", "overrides"}
+
+
+def earlier_rows(path, variants, cases):
+    """The per-bed rows of an earlier sensitivity.csv, checked against this study: the same columns, a variant
+    of this study with the same overrides, one of its cases. variants: name -> overrides as the rows spell them.
+    Raises ValueError naming the file, the row and the field."""
+    try:
+        f = open(path, newline="")
+    except OSError as e:
+        raise ValueError(f"{path}: cannot be read ({e.strerror})")
+    with f:
+        r = csv.DictReader(f)
+        if r.fieldnames != FIELDS:
+            raise ValueError(f"{path}: header: expected the columns {','.join(FIELDS)}")
+        out = []
+        for n, row in enumerate(r, start=2):
+            where = f"{path}: line {n}"
+            if row["variant"] not in variants:
+                raise ValueError(f"{where}: variant: expected one of this study's --variant names "
+                                 f"({', '.join(variants)}), got '{row['variant']}'")
+            if row["overrides"] != variants[row["variant"]]:
+                raise ValueError(f"{where}: overrides: expected '{variants[row['variant']]}' (variant "
+                                 f"{row['variant']} of this study), got '{row['overrides']}'")
+            if row["case"] not in cases:
+                raise ValueError(f"{where}: case: expected one of --cases ({', '.join(cases)}), got '{row['case']}'")
+            try:
+                row["seed"] = int(row["seed"])
+            except ValueError:
+                raise ValueError(f"{where}: seed: expected an integer, got '{row['seed']}'")
+            for k in FIELDS:
+                if k in TEXT_FIELDS or k == "seed":
+                    continue
+                try:
+                    row[k] = float(row[k])
+                except ValueError:
+                    raise ValueError(f"{where}: {k}: expected a number, got '{row[k]}'")
+            out.append(row)
+    return out
+
+
 def write_replace(path, text):
     """The file under its name only once it is whole (written beside it, then renamed over it)."""
     tmp = f"{path}.part"
@@ -96,9 +148,11 @@ def write_tables(a, rows, final):
     days shows its finished beds; the last call, final, prints the table)."""
     if not rows:
         return
+    order = {n: i for i, (n, _) in enumerate(a.variant)}
+    rows = sorted(rows, key=lambda r: (order[r["variant"]], a.cases.index(r["case"]), r["seed"]))
     seeds = sorted({r["seed"] for r in rows})
     buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
+    w = csv.DictWriter(buf, fieldnames=FIELDS)
     w.writeheader()
     w.writerows(rows)
     write_replace(f"{a.out}/sensitivity.csv", buf.getvalue())
@@ -147,6 +201,9 @@ def main():
     ap.add_argument("--single-from", default=None, metavar="NAME",
                     help="the ratios' single pile is that of variant NAME on the same bed (<bed>/sens/NAME/), for a "
                          "variant that changes only what a single pile lacks (the joints): its own single is not run")
+    ap.add_argument("--rows-from", action="append", default=[], metavar="CSV",
+                    help="per-bed rows of an earlier sensitivity.csv of the same variants (beds run elsewhere); "
+                         "a bed this run computes takes its row from the run")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     if a.single_from and "single_open" in a.cases:
@@ -156,8 +213,24 @@ def main():
     scene = f"workflows/scales/{a.scale}.json"
     b = a.build
     bed_sets = {n: [x for x in s.split(";") if x] for n, s in a.bed_set}
+    # Each variant's overrides as its rows spell them (bed overrides first).
+    spelled = {n: ";".join(bed_sets.get(n, []) + [x for x in sets.split(";") if x]) for n, sets in a.variant}
+    kept, seen = [], {}
+    for path in a.rows_from:
+        try:
+            rs = earlier_rows(path, spelled, a.cases)
+        except ValueError as e:
+            sys.exit(f"sensitivity: --rows-from {e}")
+        for r in rs:
+            key = (r["variant"], r["case"], r["seed"])
+            if key in seen:
+                sys.exit(f"sensitivity: --rows-from {path}: variant {key[0]}, case {key[1]}, seed {key[2]}: "
+                         f"expected one row for each bed, and {seen[key]} has it already")
+            seen[key] = path
+        kept += rs
+    kept = [r for r in kept if r["seed"] not in a.seeds]
     os.makedirs(a.out, exist_ok=True)
-    rows = []
+    rows = list(kept)
     for name, sets in a.variant:
         ov = [x for x in sets.split(";") if x]
         for seed in a.seeds:
