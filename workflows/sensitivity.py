@@ -16,8 +16,8 @@ Writes <out>/sensitivity.csv (one row per variant and bed) and <out>/sensitivity
 standard deviation over the beds; n beds stated).
 
 A study whose beds were run on different machines (a bed's runs gone, its row kept) goes on with
---rows-from: the per-bed rows of an earlier sensitivity.csv of the same variants join the tables; a bed this
-run computes takes its row from the run.
+--rows-from: the per-bed rows of an earlier sensitivity.csv join the tables (those of this study's variants
+and cases, run with the same overrides); a bed this run computes takes its row from the run.
 
     /usr/bin/python3 workflows/sensitivity.py --scale fine --seeds 3 --variant … \
         --rows-from workflows/validation/fine/sensitivity.csv --out DIR
@@ -98,9 +98,10 @@ TEXT_FIELDS = {"variant", "case", "plug_mode", "overrides"}
 
 
 def earlier_rows(path, variants, cases):
-    """The per-bed rows of an earlier sensitivity.csv, checked against this study: the same columns, a variant
-    of this study with the same overrides, one of its cases. variants: name -> overrides as the rows spell them.
-    Raises ValueError naming the file, the row and the field."""
+    """The per-bed rows of an earlier sensitivity.csv that belong to this study: those of its variants and
+    cases (the others are left out, and counted in the second value returned). A row of one of its variants
+    must have been run with the same overrides. variants: name -> overrides as the rows spell them. Raises
+    ValueError naming the file, the row and the field."""
     try:
         f = open(path, newline="")
     except OSError as e:
@@ -109,17 +110,15 @@ def earlier_rows(path, variants, cases):
         r = csv.DictReader(f)
         if r.fieldnames != FIELDS:
             raise ValueError(f"{path}: header: expected the columns {','.join(FIELDS)}")
-        out = []
+        out, other = [], 0
         for n, row in enumerate(r, start=2):
             where = f"{path}: line {n}"
-            if row["variant"] not in variants:
-                raise ValueError(f"{where}: variant: expected one of this study's --variant names "
-                                 f"({', '.join(variants)}), got '{row['variant']}'")
+            if row["variant"] not in variants or row["case"] not in cases:
+                other += 1
+                continue
             if row["overrides"] != variants[row["variant"]]:
                 raise ValueError(f"{where}: overrides: expected '{variants[row['variant']]}' (variant "
                                  f"{row['variant']} of this study), got '{row['overrides']}'")
-            if row["case"] not in cases:
-                raise ValueError(f"{where}: case: expected one of --cases ({', '.join(cases)}), got '{row['case']}'")
             try:
                 row["seed"] = int(row["seed"])
             except ValueError:
@@ -132,7 +131,7 @@ def earlier_rows(path, variants, cases):
                 except ValueError:
                     raise ValueError(f"{where}: {k}: expected a number, got '{row[k]}'")
             out.append(row)
-    return out
+    return out, other
 
 
 def write_replace(path, text):
@@ -218,9 +217,11 @@ def main():
     kept, seen = [], {}
     for path in a.rows_from:
         try:
-            rs = earlier_rows(path, spelled, a.cases)
+            rs, other = earlier_rows(path, spelled, a.cases)
         except ValueError as e:
             sys.exit(f"sensitivity: --rows-from {e}")
+        print(f"sensitivity: --rows-from {path}: {len(rs)} rows of this study's variants and cases"
+              + (f" ({other} of others left out)" if other else ""), flush=True)
         for r in rs:
             key = (r["variant"], r["case"], r["seed"])
             if key in seen:
