@@ -231,7 +231,7 @@ def main():
         kept += rs
     kept = [r for r in kept if r["seed"] not in a.seeds]
     os.makedirs(a.out, exist_ok=True)
-    rows = list(kept)
+    rows = kept
     for name, sets in a.variant:
         ov = [x for x in sets.split(";") if x]
         for seed in a.seeds:
@@ -312,7 +312,7 @@ def main():
                     "ring_share": pile["ring_share"], "ifr_last_D": plug["ifr_last_D"], "plug_mode": plug["mode"],
                     "plr": plug["plr"], "D_over_d50": mt.get("D_over_d50", float("nan")),
                     "sigma_v": sv, "N_q": R_ps / (D * sv),
-                    "wall_s": stage_wall, "overrides": ";".join(extra + ov),
+                    "wall_s": stage_wall, "overrides": spelled[name],
                 })
                 print(f"{name} {case} seed {seed}: R_p/R_t {rows[-1]['R_p_over_R_t']:.3f}, R_t {1e-3 * pile['R_t']:.0f} kN/m, "
                       f"ratio {rows[-1]['group_ratio']:.3f}, ring {pile['ring_share']:.3f}, IFR {plug['ifr_last_D']:.2f} "
