@@ -169,7 +169,7 @@ int main(int argc, char** argv) {
   app.add_flag("--clumps", s.opt.clumps, "pair touching discs into ≈23,500 two-disc clumps");
   app.add_flag("--compare-lammps", compare, "also run the LAMMPS baseline (if lmp is installed) and print ratios");
   app.add_flag("--scalar-too", scalar_too,
-               "also time the first thread count with the scalar force kernel, check the same bits and print the ratio");
+               "also time the first thread count with the scalar kernels (forces and body pass), check the same bits and print the ratio");
   app.add_option("--lammps-script", lammps_script, "baseline script (default: lammps_baseline.sh beside the bed)");
   app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
   if (const int rc = pilebed::parse_stage_cli(app, argc, argv); rc >= 0) return rc;

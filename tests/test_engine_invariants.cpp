@@ -285,48 +285,83 @@ TEST(Guards, NonFiniteStateStopsTheRunNamingTheBody) {
   }
 }
 
-// The four-lane AVX2 kernel of the element–element forces and the scalar one give the same bits, on a scene
-// that takes every path of the kernel: touching and apart pairs (a jammed bed that moves), sticking and
-// sliding (a second material of low friction, so that lanes also differ in their parameters), springs
-// released on separation, and driven elements doing work (kinematic discs pressed into the bed, fixed ones
-// beside it).
+// The four-lane AVX2 kernels and the scalar ones give the same bits, on scenes that take every path of
+// them. The force kernel: touching and apart pairs (a jammed bed that moves), sticking and sliding (a second
+// material of low friction, so that lanes also differ in their parameters), springs released on
+// separation, and driven elements doing work (kinematic discs pressed into the bed, fixed ones beside it).
+// The body pass: four dynamic bodies in lanes with one element each (the disc bed), two each (the clump
+// bed) and a mixture (body by body), groups broken by driven bodies, and rotations too large for the series
+// (a row of bodies above the bed spinning at 3,000 rad/s, dt·ω = 0.03, beside slow ones: lanes of both).
 TEST(SimdKernel, VectorAndScalarKernelsGiveIdenticalBits) {
   if (!vector_kernel_available()) GTEST_SKIP() << "this CPU has no AVX2: only the scalar kernel runs here";
-  auto scene = [] {
-    World w = dense(true, 11);
+  auto scene = [](int bed) {
+    World w;
+    if (bed == 2) {  // two-element clumps only
+      w = one_material(kBearing, 1e-5);
+      std::mt19937_64 rng(5);
+      std::uniform_real_distribution<double> jit(-0.1, 0.1), ang(0, 2 * M_PI);
+      for (int j = 0; j < 24; ++j)
+        for (int i = 0; i < 24; ++i) {
+          add_pair_clump(w, 0.1 + 0.098 * i + 0.004 * jit(rng), 0.06 + 0.088 * j, ang(rng), 0.025, 0.04, 2640);
+          const int b = static_cast<int>(w.n_bodies()) - 1;
+          w.bvx[b] = 0.2 * jit(rng);
+          w.bvy[b] = 0.2 * jit(rng);
+        }
+      w.add_plane({0, 0, 0, 0, 1, 0});
+      w.add_plane({0, 0, 0, 1, 0, 0});
+      w.add_plane({0, 2.5, 0, -1, 0, 0});
+    } else {
+      w = dense(bed == 0, 11);
+    }
     const ContactParams slick = law(3.0e8, 0.5e8, 300, 100, 0.1);
     const ContactParams mixed = law(4.5e8, 0.8e8, 380, 150, 0.25);
     w.set_materials(2, {kBearing, mixed, mixed, slick});
     for (std::size_t k = 0; k < w.n_elements(); k += 3) w.el[k].mat = 1;
+    const double top = bed == 2 ? 2.2 : 2.68;
     for (int i = 0; i < 6; ++i) {
-      const int id = add_disc(w, 0.3 + 0.2 * i, 2.68, 0.05, 2640, BodyKind::Kinematic);  // just above the top
+      const int id = add_disc(w, 0.3 + 0.2 * i, top, 0.05, 2640, BodyKind::Kinematic);  // just above the top
       w.bvy[w.body_slot[id]] = -3.0;
       add_disc(w, 0.25 + 0.4 * i, -0.035, 0.04, 2640, BodyKind::Fixed);  // pressing into the bottom row
     }
+    for (int i = 0; i < 40; ++i) {  // spinning, far above the bed: two of three beyond the series
+      const double x = 0.1 + 0.12 * (i % 20), y = 4.0 + 0.3 * (i / 20);  // two rows inside the side walls
+      const int id = bed == 2 ? add_pair_clump(w, x, y, 0.3 * i, 0.025, 0.04, 2640) : add_disc(w, x, y, 0.045, 2640);
+      w.bw[w.body_slot[id]] = i % 3 == 0 ? 300.0 : (i % 2 == 0 ? 3000.0 : -3000.0);
+    }
     return w;
   };
-  std::vector<double> s[2];
-  Ledger l[2];
-  std::vector<ContactRecord> rec[2];
-  for (int vec : {0, 1}) {
-    set_vector_kernel(vec == 1);
-    EXPECT_EQ(vector_kernel_enabled(), vec == 1);
-    World w = scene();
-    advance(w, 3000);
-    evaluate_ledger(w);
-    s[vec] = state_by_id(w);
-    l[vec] = w.ledger;
-    rec[vec] = w.contact_records();
-    if (vec == 0) {
-      EXPECT_GT(w.retired_fric + w.ledger.d_fric, 0.0);
-      EXPECT_NE(w.ledger.w_bnd, 0.0);  // the driven discs did work: their lanes were taken
+  for (int bed : {0, 1, 2}) {
+    SCOPED_TRACE(bed == 0 ? "discs and clumps" : bed == 1 ? "discs" : "clumps");
+    std::vector<double> s[2];
+    Ledger l[2];
+    std::vector<ContactRecord> rec[2];
+    std::vector<double> el[2];  // each element's world state (x, y, vx, vy, w), by stable id
+    for (int vec : {0, 1}) {
+      set_vector_kernel(vec == 1);
+      EXPECT_EQ(vector_kernel_enabled(), vec == 1);
+      World w = scene(bed);
+      advance(w, 3000);
+      evaluate_ledger(w);
+      s[vec] = state_by_id(w);
+      l[vec] = w.ledger;
+      rec[vec] = w.contact_records();
+      for (std::size_t id = 0; id < w.elem_slot.size(); ++id) {
+        const ElemHot& e = w.el[w.elem_slot[id]];
+        el[vec].insert(el[vec].end(), {e.x, e.y, e.vx, e.vy, e.w});
+      }
+      if (vec == 0) {
+        EXPECT_GT(w.retired_fric + w.ledger.d_fric, 0.0);
+        EXPECT_NE(w.ledger.w_bnd, 0.0);  // the driven discs did work: their lanes were taken
+      }
     }
+    set_vector_kernel(true);
+    EXPECT_TRUE(same_bits(s[0], s[1]));
+    EXPECT_EQ(std::memcmp(&l[0], &l[1], sizeof(Ledger)), 0);
+    EXPECT_EQ(rec[0].size(), rec[1].size());
+    if (rec[0].size() == rec[1].size())
+      EXPECT_EQ(std::memcmp(rec[0].data(), rec[1].data(), rec[0].size() * sizeof(ContactRecord)), 0);
+    EXPECT_TRUE(same_bits(el[0], el[1]));
   }
-  set_vector_kernel(true);
-  EXPECT_TRUE(same_bits(s[0], s[1]));
-  EXPECT_EQ(std::memcmp(&l[0], &l[1], sizeof(Ledger)), 0);
-  ASSERT_EQ(rec[0].size(), rec[1].size());
-  EXPECT_EQ(std::memcmp(rec[0].data(), rec[1].data(), rec[0].size() * sizeof(ContactRecord)), 0);
 }
 
 // The skin's trade as the run log reports it: rebuilds and candidate contacts, against the skin test's

@@ -8,6 +8,7 @@
 #include <limits>
 #include <utility>
 
+#include "core/engine/body_pass.hpp"
 #include "core/engine/contact_law.hpp"
 #include "core/engine/pair_forces.hpp"
 #include "core/base/error.hpp"
@@ -15,109 +16,6 @@
 
 namespace pilebed {
 namespace {
-
-// Rotation by a small angle without sin/cos calls: the series is exact to
-// rounding for |φ| < 1e-2 (next term φ⁷/7! < 2e-18), which covers every
-// physical step; larger angles fall back to the library.
-inline void rotate(double& c, double& s, double phi) {
-  double cp, sp;
-  if (std::fabs(phi) < 1e-2) {
-    // Horner form with multiplications only: division by a constant is not
-    // turned into a multiplication under strict IEEE rules, and six divisions
-    // per body per step were a tenth of the step's instructions.
-    constexpr double k3 = -1.0 / 6, k5 = 1.0 / 120, k7 = -1.0 / 5040;
-    constexpr double k2 = -1.0 / 2, k4 = 1.0 / 24, k6 = -1.0 / 720;
-    const double p2 = phi * phi;
-    sp = phi + phi * p2 * (k3 + p2 * (k5 + p2 * k7));
-    cp = 1 + p2 * (k2 + p2 * (k4 + p2 * k6));
-  } else {
-    sp = std::sin(phi);
-    cp = std::cos(phi);
-  }
-  const double c2 = c * cp - s * sp, s2 = s * cp + c * sp;
-  // One Newton step towards |(c,s)| = 1 keeps rounding drift from accumulating.
-  const double f = 1.5 - 0.5 * (c2 * c2 + s2 * s2);
-  c = c2 * f;
-  s = s2 * f;
-}
-
-// Raw views of the arrays the body passes stream through. Taking the pointers
-// once per pass (not w.bvx[b] each time) lets the compiler keep them in
-// registers: through std::vector members it reloads them after every store.
-struct BodyPass {
-  double *x, *y, *th, *c, *s, *vx, *vy, *om, *fx, *fy, *tq;
-  const double *im, *iI, *el_offset_x, *el_offset_y, *xref, *yref;
-  const BodyKind* kind;
-  const std::int32_t *e0, *en, *adj_begin, *adj;
-  ElemHot* el;
-  const ContactForce* F;
-  double dt, h, gx, gy;
-  explicit BodyPass(World& w)
-      : x(w.bx.data()), y(w.by.data()), th(w.bth.data()), c(w.bc.data()), s(w.bs.data()), vx(w.bvx.data()),
-        vy(w.bvy.data()), om(w.bw.data()), fx(w.bfx.data()), fy(w.bfy.data()), tq(w.btq.data()),
-        im(w.binvm.data()), iI(w.binvI.data()), el_offset_x(w.el_offset_x.data()), el_offset_y(w.el_offset_y.data()),
-        xref(w.xref.data()), yref(w.yref.data()), kind(w.bkind.data()), e0(w.belem0.data()), en(w.belemn.data()),
-        adj_begin(w.adj_begin.data()), adj(w.adj.data()), el(w.el.data()), F(w.cforce.data()), dt(w.params.dt),
-        h(0.5 * w.params.dt), gx(w.params.gx), gy(w.params.gy) {}
-};
-
-// The element world state that follows a body's pose and velocity; returns the largest squared
-// displacement of its elements since the last rebuild. Everything in locals: through the pass's
-// pointers, which the compiler must assume may alias, every store would reload the rest.
-inline double place_elements(const BodyPass& P, std::int64_t b, double x, double y, double c, double s, double vx,
-                             double vy, double om) {
-  double dmax2 = 0;
-  for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
-    const double ox = P.el_offset_x[k], oy = P.el_offset_y[k];
-    const double rx = c * ox - s * oy, ry = s * ox + c * oy;
-    const double ex = x + rx, ey = y + ry;
-    ElemHot& e = P.el[k];
-    e.x = ex;
-    e.y = ey;
-    e.vx = vx - om * ry;
-    e.vy = vy + om * rx;
-    e.w = om;
-    const double dx = ex - P.xref[k], dy = ey - P.yref[k];
-    dmax2 = std::max(dmax2, dx * dx + dy * dy);
-  }
-  return dmax2;
-}
-
-// Drift of a dynamic body whose velocities have just been kicked, then its elements.
-inline double drift_dynamic(const BodyPass& P, std::int64_t b, double vx, double vy, double om) {
-  const double x = P.x[b] + P.dt * vx, y = P.y[b] + P.dt * vy;
-  const double phi = P.dt * om;
-  P.th[b] += phi;
-  double c = P.c[b], s = P.s[b];
-  rotate(c, s, phi);
-  P.x[b] = x; P.y[b] = y; P.c[b] = c; P.s[b] = s;
-  P.vx[b] = vx; P.vy[b] = vy; P.om[b] = om;
-  return place_elements(P, b, x, y, c, s, vx, vy, om);
-}
-
-// First half-kick, drift, and the element world state that follows, for one
-// body. Returns the largest squared displacement of its elements since the
-// last rebuild.
-inline double kick_drift_body(const BodyPass& P, std::int64_t b) {
-  const BodyKind kind = P.kind[b];
-  if (kind == BodyKind::Dynamic)
-    return drift_dynamic(P, b, P.vx[b] + P.h * (P.fx[b] * P.im[b] + P.gx), P.vy[b] + P.h * (P.fy[b] * P.im[b] + P.gy),
-                         P.om[b] + P.h * (P.tq[b] * P.iI[b]));
-  if (kind == BodyKind::Kinematic) {
-    const double vx = P.vx[b], vy = P.vy[b];
-    const double x = P.x[b] + P.dt * vx, y = P.y[b] + P.dt * vy;
-    P.x[b] = x;
-    P.y[b] = y;
-    return place_elements(P, b, x, y, P.c[b], P.s[b], vx, vy, P.om[b]);
-  }
-  return 0;  // fixed: nothing moves
-}
-
-// The speed of a kinematic body (0 for the others): the walls' bound on their displacement since the last
-// rebuild grows by the largest of them.
-inline double kinematic_speed(const BodyPass& P, std::int64_t b) {
-  return P.kind[b] == BodyKind::Kinematic ? std::hypot(P.vx[b], P.vy[b]) : 0.0;
-}
 
 using StepClock = std::chrono::steady_clock;
 inline double seconds_since(StepClock::time_point t0) {
@@ -264,63 +162,22 @@ bool compute_forces(World& w, double dt_hist) {
   return bad != 0;
 }
 
-// Per body: its elements in local order, each element's contacts in partner-id
-// order, so the order of every floating-point sum is fixed by stable ids alone;
-// then the second half-kick, while the body is in cache. With `fuse`, the next
-// step's first half-kick and drift follow in the same pass (the same operations
-// in the same order as begin_step, so fusing changes no bit; it saves a sweep
-// over the body arrays). Returns, when fused, the squared skin displacement and the largest kinematic speed
-// (after_drift's inputs).
+// The body pass after the forces (body_pass.hpp), in blocks of bodies shared out among the threads: the
+// AVX2 version where the force kernel is the vector one, the scalar one otherwise, the same bits either way.
+// Returns, when fused, the squared skin displacement and the largest kinematic speed (after_drift's inputs).
 std::pair<double, double> gather_kick(World& w, bool kick, bool fuse) {
+  constexpr std::int64_t kBlock = 256;
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
+  const std::int64_t nblocks = (nb + kBlock - 1) / kBlock;
   const BodyPass P(w);
+  const bool vec = vector_kernel_enabled();
   double dmax2 = 0, vk = 0;
 #pragma omp parallel for schedule(static) reduction(max : dmax2, vk)
-  for (std::int64_t b = 0; b < nb; ++b) {
-    if (P.kind[b] == BodyKind::Dynamic) {
-      double fx = 0, fy = 0, tq = 0;
-      const double bx = P.x[b], by = P.y[b];
-      for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
-        double ex = 0, ey = 0, et = 0;
-        for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
-          const std::int32_t ent = P.adj[q];
-          const ContactForce& f = P.F[ent >> 1];
-          // Side b receives −F and its own torque. The side is random, so no branch: the sign bit is
-          // flipped by an exclusive or (negation exactly, the same bits as −x) and the torque picked by a
-          // mask (a conditional here compiled to a jump on the random side).
-          const std::uint64_t side_b = static_cast<std::uint64_t>(ent & 1);
-          const std::uint64_t flip = side_b << 63, pick_b = 0 - side_b;
-          ex += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fx) ^ flip);
-          ey += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fy) ^ flip);
-          et += std::bit_cast<double>((std::bit_cast<std::uint64_t>(f.ta) & ~pick_b) |
-                                      (std::bit_cast<std::uint64_t>(f.tb) & pick_b));
-        }
-        const double rx = P.el[k].x - bx, ry = P.el[k].y - by;
-        fx += ex;
-        fy += ey;
-        tq += et + (rx * ey - ry * ex);
-      }
-      P.fx[b] = fx;
-      P.fy[b] = fy;
-      P.tq[b] = tq;
-      if (kick) {
-        // The second half-kick; fused, the next step's first half-kick follows with the same forces, so
-        // the same increments (begin_step computes them from the stored forces: the same bits).
-        const double ax = P.h * (fx * P.im[b] + P.gx), ay = P.h * (fy * P.im[b] + P.gy), aw = P.h * (tq * P.iI[b]);
-        const double vx = P.vx[b] + ax, vy = P.vy[b] + ay, om = P.om[b] + aw;
-        if (fuse) {
-          dmax2 = std::max(dmax2, drift_dynamic(P, b, vx + ax, vy + ay, om + aw));
-          continue;
-        }
-        P.vx[b] = vx;
-        P.vy[b] = vy;
-        P.om[b] = om;
-      }
-    }
-    if (fuse) {
-      dmax2 = std::max(dmax2, kick_drift_body(P, b));
-      vk = std::max(vk, kinematic_speed(P, b));
-    }
+  for (std::int64_t blk = 0; blk < nblocks; ++blk) {
+    const std::int64_t b0 = blk * kBlock, b1 = std::min(nb, b0 + kBlock);
+    const DriftBounds d = vec ? gather_kick_avx2(P, b0, b1, kick, fuse) : gather_kick_scalar(P, b0, b1, kick, fuse);
+    dmax2 = std::max(dmax2, d.dmax2);
+    vk = std::max(vk, d.vk);
   }
   return {dmax2, vk};
 }

@@ -24,8 +24,9 @@ int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1)
 // Whether this CPU runs the AVX2 kernel.
 bool vector_kernel_available();
 
-// Whether the step uses the vector kernel where available (default on). For tests and benchmarks: off forces
-// the scalar kernel. Process-wide; not state (it changes no bit).
+// Whether the step uses the vector kernels where available (default on): this force kernel and the AVX2 body
+// pass (body_pass.hpp). For tests and benchmarks: off forces the scalar ones. Process-wide; not state (it
+// changes no bit).
 void set_vector_kernel(bool on);
 bool vector_kernel_enabled();
 

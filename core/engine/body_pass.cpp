@@ -1,0 +1,295 @@
+#include "core/engine/body_pass.hpp"
+
+#include <bit>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#define PILEBED_HAVE_AVX2_BODY_PASS 1
+#endif
+
+namespace pilebed {
+
+namespace {
+
+// After the gather of a dynamic body: its force and torque stored, the second half-kick, and when fused the
+// next step's first half-kick (the same increments: the same forces) and the drift.
+inline void finish_dynamic(const BodyPass& P, std::int64_t b, double fx, double fy, double tq, bool kick, bool fuse,
+                           DriftBounds& out) {
+  P.fx[b] = fx;
+  P.fy[b] = fy;
+  P.tq[b] = tq;
+  if (!kick) return;
+  const double ax = P.h * (fx * P.im[b] + P.gx), ay = P.h * (fy * P.im[b] + P.gy), aw = P.h * (tq * P.iI[b]);
+  const double vx = P.vx[b] + ax, vy = P.vy[b] + ay, om = P.om[b] + aw;
+  if (fuse) {
+    out.dmax2 = std::max(out.dmax2, drift_dynamic(P, b, vx + ax, vy + ay, om + aw));
+    return;
+  }
+  P.vx[b] = vx;
+  P.vy[b] = vy;
+  P.om[b] = om;
+}
+
+// A body that is not dynamic gathers nothing; fused, it drifts (kinematic) or stays (fixed).
+inline void finish_driven(const BodyPass& P, std::int64_t b, bool fuse, DriftBounds& out) {
+  if (!fuse) return;
+  out.dmax2 = std::max(out.dmax2, kick_drift_body(P, b));
+  out.vk = std::max(out.vk, kinematic_speed(P, b));
+}
+
+}  // namespace
+
+DriftBounds gather_kick_scalar(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse) {
+  DriftBounds out;
+  for (std::int64_t b = b0; b < b1; ++b) {
+    if (P.kind[b] != BodyKind::Dynamic) {
+      finish_driven(P, b, fuse, out);
+      continue;
+    }
+    double fx = 0, fy = 0, tq = 0;
+    const double bx = P.x[b], by = P.y[b];
+    for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
+      double ex = 0, ey = 0, et = 0;
+      for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
+        const std::int32_t ent = P.adj[q];
+        const ContactForce& f = P.F[ent >> 1];
+        // Side b receives −F and its own torque. The side is random, so no branch: the sign bit is
+        // flipped by an exclusive or (negation exactly, the same bits as −x) and the torque picked by a
+        // mask (a conditional here compiled to a jump on the random side).
+        const std::uint64_t side_b = static_cast<std::uint64_t>(ent & 1);
+        const std::uint64_t flip = side_b << 63, pick_b = 0 - side_b;
+        ex += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fx) ^ flip);
+        ey += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fy) ^ flip);
+        et += std::bit_cast<double>((std::bit_cast<std::uint64_t>(f.ta) & ~pick_b) |
+                                    (std::bit_cast<std::uint64_t>(f.tb) & pick_b));
+      }
+      const double rx = P.el[k].x - bx, ry = P.el[k].y - by;
+      fx += ex;
+      fy += ey;
+      tq += et + (rx * ey - ry * ex);
+    }
+    finish_dynamic(P, b, fx, fy, tq, kick, fuse, out);
+  }
+  return out;
+}
+
+#if PILEBED_HAVE_AVX2_BODY_PASS
+
+namespace {
+
+#define PILEBED_AVX2 __attribute__((target("avx2")))
+
+// One element's contacts, summed in its partner-id order: lanes force x, force y, torque (the fourth lane
+// is not used). A contact's record (fx, fy, ta, tb) is one 32-byte load; side b takes (−fx, −fy, tb), picked
+// by a select on the side bit, so every lane adds what the scalar sum adds, in its order.
+PILEBED_AVX2 inline __m256d element_sum(const BodyPass& P, int k) {
+  const __m256d flip_xy = _mm256_set_pd(0.0, 0.0, -0.0, -0.0);
+  __m256d acc = _mm256_setzero_pd();
+  for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
+    const std::int32_t ent = P.adj[q];
+    const __m256d f = _mm256_loadu_pd(&P.F[ent >> 1].fx);
+    const __m256d side_b = _mm256_castsi256_pd(_mm256_set1_epi64x(-static_cast<long long>(ent & 1)));
+    const __m256d fb = _mm256_xor_pd(_mm256_permute_pd(f, 0b0110), flip_xy);  // −fx, −fy, tb, ta
+    acc = _mm256_add_pd(acc, _mm256_blendv_pd(f, fb, side_b));
+  }
+  return acc;
+}
+
+// A dynamic body's force and torque: its elements in local order, as gather_kick_scalar.
+PILEBED_AVX2 inline void gather_body(const BodyPass& P, std::int64_t b, double& fx, double& fy, double& tq) {
+  fx = 0;
+  fy = 0;
+  tq = 0;
+  const double bx = P.x[b], by = P.y[b];
+  for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
+    const __m256d acc = element_sum(P, k);
+    const __m128d lo = _mm256_castpd256_pd128(acc);
+    const double ex = _mm_cvtsd_f64(lo), ey = _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo));
+    const double et = _mm_cvtsd_f64(_mm256_extractf128_pd(acc, 1));
+    const double rx = P.el[k].x - bx, ry = P.el[k].y - by;
+    fx += ex;
+    fy += ey;
+    tq += et + (rx * ey - ry * ex);
+  }
+}
+
+PILEBED_AVX2 inline void transpose4(__m256d& r0, __m256d& r1, __m256d& r2, __m256d& r3) {
+  const __m256d t0 = _mm256_unpacklo_pd(r0, r1), t1 = _mm256_unpackhi_pd(r0, r1);
+  const __m256d t2 = _mm256_unpacklo_pd(r2, r3), t3 = _mm256_unpackhi_pd(r2, r3);
+  r0 = _mm256_permute2f128_pd(t0, t2, 0x20);
+  r1 = _mm256_permute2f128_pd(t1, t3, 0x20);
+  r2 = _mm256_permute2f128_pd(t0, t2, 0x31);
+  r3 = _mm256_permute2f128_pd(t1, t3, 0x31);
+}
+
+// rotate() on four lanes: the series where every |φ| is below its limit, the library's sin and cos in the
+// lanes where it is not (then the same combination and Newton step).
+PILEBED_AVX2 inline void rotate4(__m256d& C, __m256d& S, __m256d phi) {
+  const __m256d p2 = _mm256_mul_pd(phi, phi);
+  const __m256d one = _mm256_set1_pd(1.0);
+  __m256d sp = _mm256_add_pd(
+      phi, _mm256_mul_pd(_mm256_mul_pd(phi, p2),
+                         _mm256_add_pd(_mm256_set1_pd(rot::k3),
+                                       _mm256_mul_pd(p2, _mm256_add_pd(_mm256_set1_pd(rot::k5),
+                                                                       _mm256_mul_pd(p2, _mm256_set1_pd(rot::k7)))))));
+  __m256d cp = _mm256_add_pd(
+      one, _mm256_mul_pd(p2, _mm256_add_pd(_mm256_set1_pd(rot::k2),
+                                           _mm256_mul_pd(p2, _mm256_add_pd(_mm256_set1_pd(rot::k4),
+                                                                           _mm256_mul_pd(p2, _mm256_set1_pd(rot::k6)))))));
+  const __m256d absphi = _mm256_andnot_pd(_mm256_set1_pd(-0.0), phi);
+  const int series = _mm256_movemask_pd(_mm256_cmp_pd(absphi, _mm256_set1_pd(rot::kSeriesLimit), _CMP_LT_OQ));
+  if (series != 0xF) {
+    alignas(32) double ph[4], s4[4], c4[4];
+    _mm256_store_pd(ph, phi);
+    _mm256_store_pd(s4, sp);
+    _mm256_store_pd(c4, cp);
+    for (int i = 0; i < 4; ++i)
+      if (!(series >> i & 1)) {
+        s4[i] = std::sin(ph[i]);
+        c4[i] = std::cos(ph[i]);
+      }
+    sp = _mm256_load_pd(s4);
+    cp = _mm256_load_pd(c4);
+  }
+  const __m256d c2 = _mm256_sub_pd(_mm256_mul_pd(C, cp), _mm256_mul_pd(S, sp));
+  const __m256d s2 = _mm256_add_pd(_mm256_mul_pd(S, cp), _mm256_mul_pd(C, sp));
+  const __m256d f = _mm256_sub_pd(_mm256_set1_pd(1.5),
+                                  _mm256_mul_pd(_mm256_set1_pd(0.5),
+                                                _mm256_add_pd(_mm256_mul_pd(c2, c2), _mm256_mul_pd(s2, s2))));
+  C = _mm256_mul_pd(c2, f);
+  S = _mm256_mul_pd(s2, f);
+}
+
+// The pose and velocity of four bodies, one per lane.
+struct Pose4 {
+  __m256d x, y, c, s, vx, vy, om;
+};
+
+// place_elements() for four consecutive elements [e, e + 4), lane i taking its body's pose from lane i of
+// Q; returns the running largest squared displacement (a NaN never wins, as in std::max).
+PILEBED_AVX2 inline __m256d place4(const BodyPass& P, int e, const Pose4& Q, __m256d dm) {
+  const __m256d ox = _mm256_loadu_pd(P.el_offset_x + e), oy = _mm256_loadu_pd(P.el_offset_y + e);
+  const __m256d rx = _mm256_sub_pd(_mm256_mul_pd(Q.c, ox), _mm256_mul_pd(Q.s, oy));
+  const __m256d ry = _mm256_add_pd(_mm256_mul_pd(Q.s, ox), _mm256_mul_pd(Q.c, oy));
+  __m256d ex = _mm256_add_pd(Q.x, rx), ey = _mm256_add_pd(Q.y, ry);
+  __m256d evx = _mm256_sub_pd(Q.vx, _mm256_mul_pd(Q.om, ry)), evy = _mm256_add_pd(Q.vy, _mm256_mul_pd(Q.om, rx));
+  const __m256d dx = _mm256_sub_pd(ex, _mm256_loadu_pd(P.xref + e)), dy = _mm256_sub_pd(ey, _mm256_loadu_pd(P.yref + e));
+  const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+  dm = _mm256_max_pd(d2, dm);  // d2 > dm ? d2 : dm, which is std::max(dm, d2)
+  transpose4(ex, ey, evx, evy);
+  _mm256_store_pd(&P.el[e].x, ex);
+  _mm256_store_pd(&P.el[e + 1].x, ey);
+  _mm256_store_pd(&P.el[e + 2].x, evx);
+  _mm256_store_pd(&P.el[e + 3].x, evy);
+  alignas(32) double w4[4];
+  _mm256_store_pd(w4, Q.om);
+  for (int i = 0; i < 4; ++i) P.el[e + i].w = w4[i];
+  return dm;
+}
+
+// Lanes (0, 0, 1, 1) and (2, 2, 3, 3) of a pose: the elements of four two-element bodies.
+PILEBED_AVX2 inline Pose4 pose_pairs(const Pose4& Q, bool upper) {
+  auto dup = [upper](__m256d v) PILEBED_AVX2 {
+    return upper ? _mm256_permute4x64_pd(v, 0xFA) : _mm256_permute4x64_pd(v, 0x50);
+  };
+  return {dup(Q.x), dup(Q.y), dup(Q.c), dup(Q.s), dup(Q.vx), dup(Q.vy), dup(Q.om)};
+}
+
+// Whether bodies b .. b + 3 each own n elements, stored one body after the other.
+inline bool uniform_elements(const BodyPass& P, std::int64_t b, int n) {
+  const int e = P.e0[b];
+  for (int i = 0; i < 4; ++i)
+    if (P.en[b + i] != n || P.e0[b + i] != e + n * i) return false;
+  return true;
+}
+
+// Four dynamic bodies b .. b + 3, fused: gather, both half-kicks, drift and rotation in lanes, then their
+// elements (in lanes where the bodies own one or two elements each, else body by body).
+PILEBED_AVX2 double gather_kick_drift4(const BodyPass& P, std::int64_t b) {
+  alignas(32) double g[3][4];
+  for (int i = 0; i < 4; ++i) gather_body(P, b + i, g[0][i], g[1][i], g[2][i]);
+  const __m256d fx = _mm256_load_pd(g[0]), fy = _mm256_load_pd(g[1]), tq = _mm256_load_pd(g[2]);
+  _mm256_storeu_pd(P.fx + b, fx);
+  _mm256_storeu_pd(P.fy + b, fy);
+  _mm256_storeu_pd(P.tq + b, tq);
+  const __m256d h = _mm256_set1_pd(P.h), dt = _mm256_set1_pd(P.dt);
+  const __m256d im = _mm256_loadu_pd(P.im + b), iI = _mm256_loadu_pd(P.iI + b);
+  const __m256d ax = _mm256_mul_pd(h, _mm256_add_pd(_mm256_mul_pd(fx, im), _mm256_set1_pd(P.gx)));
+  const __m256d ay = _mm256_mul_pd(h, _mm256_add_pd(_mm256_mul_pd(fy, im), _mm256_set1_pd(P.gy)));
+  const __m256d aw = _mm256_mul_pd(h, _mm256_mul_pd(tq, iI));
+  Pose4 Q;
+  Q.vx = _mm256_add_pd(_mm256_add_pd(_mm256_loadu_pd(P.vx + b), ax), ax);
+  Q.vy = _mm256_add_pd(_mm256_add_pd(_mm256_loadu_pd(P.vy + b), ay), ay);
+  Q.om = _mm256_add_pd(_mm256_add_pd(_mm256_loadu_pd(P.om + b), aw), aw);
+  Q.x = _mm256_add_pd(_mm256_loadu_pd(P.x + b), _mm256_mul_pd(dt, Q.vx));
+  Q.y = _mm256_add_pd(_mm256_loadu_pd(P.y + b), _mm256_mul_pd(dt, Q.vy));
+  const __m256d phi = _mm256_mul_pd(dt, Q.om);
+  _mm256_storeu_pd(P.th + b, _mm256_add_pd(_mm256_loadu_pd(P.th + b), phi));
+  Q.c = _mm256_loadu_pd(P.c + b);
+  Q.s = _mm256_loadu_pd(P.s + b);
+  rotate4(Q.c, Q.s, phi);
+  _mm256_storeu_pd(P.x + b, Q.x);
+  _mm256_storeu_pd(P.y + b, Q.y);
+  _mm256_storeu_pd(P.c + b, Q.c);
+  _mm256_storeu_pd(P.s + b, Q.s);
+  _mm256_storeu_pd(P.vx + b, Q.vx);
+  _mm256_storeu_pd(P.vy + b, Q.vy);
+  _mm256_storeu_pd(P.om + b, Q.om);
+  __m256d dm = _mm256_setzero_pd();
+  if (uniform_elements(P, b, 1)) {
+    dm = place4(P, P.e0[b], Q, dm);
+  } else if (uniform_elements(P, b, 2)) {
+    dm = place4(P, P.e0[b], pose_pairs(Q, false), dm);
+    dm = place4(P, P.e0[b] + 4, pose_pairs(Q, true), dm);
+  } else {
+    double m = 0;
+    for (std::int64_t i = b; i < b + 4; ++i)
+      m = std::max(m, place_elements(P, i, P.x[i], P.y[i], P.c[i], P.s[i], P.vx[i], P.vy[i], P.om[i]));
+    return m;
+  }
+  alignas(32) double d4[4];
+  _mm256_store_pd(d4, dm);
+  return std::max(std::max(d4[0], d4[1]), std::max(d4[2], d4[3]));
+}
+
+PILEBED_AVX2 DriftBounds gather_kick_avx2_body(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick,
+                                               bool fuse) {
+  DriftBounds out;
+  std::int64_t b = b0;
+  while (b < b1) {
+    if (kick && fuse && b + 4 <= b1 && P.kind[b] == BodyKind::Dynamic && P.kind[b + 1] == BodyKind::Dynamic &&
+        P.kind[b + 2] == BodyKind::Dynamic && P.kind[b + 3] == BodyKind::Dynamic) {
+      out.dmax2 = std::max(out.dmax2, gather_kick_drift4(P, b));
+      b += 4;
+      continue;
+    }
+    if (P.kind[b] == BodyKind::Dynamic) {
+      double fx, fy, tq;
+      gather_body(P, b, fx, fy, tq);
+      finish_dynamic(P, b, fx, fy, tq, kick, fuse, out);
+    } else {
+      finish_driven(P, b, fuse, out);
+    }
+    ++b;
+  }
+  return out;
+}
+
+#undef PILEBED_AVX2
+
+}  // namespace
+
+DriftBounds gather_kick_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse) {
+  if (!__builtin_cpu_supports("avx2")) return gather_kick_scalar(P, b0, b1, kick, fuse);
+  return gather_kick_avx2_body(P, b0, b1, kick, fuse);
+}
+
+#else  // no x86-64: the scalar pass only
+
+DriftBounds gather_kick_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse) {
+  return gather_kick_scalar(P, b0, b1, kick, fuse);
+}
+
+#endif
+
+}  // namespace pilebed
