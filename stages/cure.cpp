@@ -44,7 +44,7 @@ int main(int argc, char** argv) {
             "; holding " + std::to_string(ph.steps) + " steps (" + fmt("%.4g", st.meta["cure"]["time"].get<double>()) +
             " s)");
     RunOptions ro = run.run_options(ph.steps);
-    ro.after_step = ph.after_step;
+    attach(ph, ro);
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
     run.ran(rr);
     const CureSummary s = end_cure(w, L, st);

@@ -114,7 +114,7 @@ int main(int argc, char** argv) {
     run.log("driving " + std::to_string(ph.steps) + " steps at " + fmt("%.6g", im.speed) + " m/s from tip " +
             fmt("%.4g", im.tip_y_start) + " m to " + fmt("%.4g", im.tip_y_target) + " m");
     RunOptions ro = run.run_options(ph.steps);
-    ro.after_step = ph.after_step;
+    attach(ph, ro);
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
     run.ran(rr);
     const std::vector<PileForces> f = end_install(w, L, st);

@@ -47,7 +47,7 @@ int main(int argc, char** argv) {
     run.log("loading " + std::to_string(ph.steps) + " steps at " + fmt("%.6g", st.meta["load"]["rate"].get<double>()) +
             " m/s to a settlement of " + fmt("%.4g", sc.load.settlement) + " m");
     RunOptions ro = run.run_options(ph.steps);
-    ro.after_step = ph.after_step;
+    attach(ph, ro);
     const RunResult rr = resume_or_start(w, st, run.provenance(), ro, opt.resume);
     run.ran(rr);
     const LoadSummary s = end_load(w, L, st);

@@ -156,7 +156,7 @@ const World& small_bed() {
 RunResult run_quietly(World& w, const Phase& ph, StageState& st, const std::string& stage) {
   RunOptions o;
   o.total_steps = ph.steps;
-  o.after_step = ph.after_step;
+  attach(ph, o);
   o.progress = [](const RunProgress&) {};
   return run_steps(w, o, st, make_provenance(stage));
 }
@@ -1264,16 +1264,17 @@ TEST(PileElements, InstallationResumedFromARollingCheckpointIsBitIdentical) {
   o.total_steps = pb.steps;
   o.checkpoint_every_steps = pb.steps / 2;
   const std::int64_t stop = b.step + pb.steps / 2 + 37;  // between two rows, after the checkpoint
-  o.after_step = [&](World& w, StageState& st) {
-    pb.after_step(w, st);
-    if (w.step == stop) throw std::runtime_error("killed");
+  attach(pb, o);
+  o.on_forces = [&](const World& w, StageState& st) {  // inside the step that ends at `stop`, fused
+    pb.on_forces(w, st);
+    if (w.step + 1 == stop) throw std::runtime_error("killed");
   };
   EXPECT_THROW(run_steps(b, o, sb, make_provenance("install")), std::runtime_error);
 
   World c;
   StageState sc;
   const Phase pc = start(c, sc);
-  o.after_step = pc.after_step;
+  attach(pc, o);
   const RunResult r = resume_or_start(c, sc, make_provenance("install"), o, true);
   std::filesystem::remove_all(dir);
   EXPECT_TRUE(r.resumed);

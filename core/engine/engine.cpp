@@ -309,13 +309,19 @@ bool guard_step(const World& w, std::int64_t step) { return step % std::max(1, w
 
 // The second half of a step, from forces to the step boundary; with `fuse` it
 // also runs the first half of the next step (see gather_kick).
-void finish_step(World& w, bool fuse) {
+void finish_step(World& w, bool fuse, const std::function<void(const World&)>& on_forces = {}) {
   const auto t0 = StepClock::now();
   const bool bad = compute_forces(w, w.params.dt);
-  const auto t1 = StepClock::now();
+  auto t1 = StepClock::now();
   w.times.steps += 1;
   w.times.candidate_steps += static_cast<double>(w.contacts.size());
   w.times.forces += std::chrono::duration<double>(t1 - t0).count();
+  if (on_forces && !bad) {
+    on_forces(w);
+    const auto t2 = StepClock::now();
+    w.times.observe += std::chrono::duration<double>(t2 - t1).count();
+    t1 = t2;
+  }
   fuse = fuse && !bad;
   const auto [dmax2, vk] = gather_kick(w, true, fuse);
   ++w.step;
@@ -332,12 +338,13 @@ void finish_step(World& w, bool fuse) {
 
 }  // namespace
 
-void step_once(World& w) {
+void step_once(World& w, const std::function<void(const World&)>& on_forces) {
   begin_step(w);
-  finish_step(w, false);
+  finish_step(w, false, on_forces);
 }
 
-void advance(World& w, std::int64_t nsteps, const std::function<void(const World&)>& after_step) {
+void advance(World& w, std::int64_t nsteps, const std::function<void(const World&)>& after_step,
+             const std::function<void(const World&)>& on_forces) {
   prepare(w);
   if (nsteps <= 0) return;
   begin_step(w);
@@ -345,7 +352,7 @@ void advance(World& w, std::int64_t nsteps, const std::function<void(const World
     // Fuse unless someone looks at the step boundary: the caller after every
     // step, the guards on their steps, or the end of this call.
     const bool fuse = !after_step && i + 1 < nsteps && !guard_step(w, w.step + 1);
-    finish_step(w, fuse);
+    finish_step(w, fuse, on_forces);
     if (after_step) after_step(w);
     if (!fuse && i + 1 < nsteps) begin_step(w);
   }

@@ -33,11 +33,16 @@ CriticalStep critical_dt(const World& w);
 // both numbers in the message; builds the contact list and initial forces.
 void prepare(World& w);
 
-// Advances n steps. The callback, if given, runs after every step.
-void advance(World& w, std::int64_t nsteps, const std::function<void(const World&)>& after_step = {});
+// Advances n steps. after_step, if given, runs after every step, at the step boundary (so the passes of
+// consecutive steps are not fused). on_forces, if given, runs in every step once the step's contact forces
+// are known, before they are gathered: positions, the contact list and the forces are those of the step's
+// end (w.step is still the step's start; velocities are half a kick behind, so a hook that reads them
+// belongs in after_step), and the passes stay fused. Its time is booked in w.times.observe.
+void advance(World& w, std::int64_t nsteps, const std::function<void(const World&)>& after_step = {},
+             const std::function<void(const World&)>& on_forces = {});
 
-// One step (prepare() must have run).
-void step_once(World& w);
+// One step (prepare() must have run); on_forces as in advance().
+void step_once(World& w, const std::function<void(const World&)>& on_forces = {});
 
 // Evaluates the ledger at the current state (sums in stable-id / key order).
 const Ledger& evaluate_ledger(World& w);

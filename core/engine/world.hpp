@@ -140,6 +140,7 @@ struct StepTimes {
   double forces = 0;     // contact forces
   double integrate = 0;  // gather of the forces, kick and drift, walls following their bodies
   double guards = 0;     // NaN and energy checks (the ledger is evaluated there)
+  double observe = 0;    // advance()'s on_forces hook (a stage's measurements inside the step)
   // What the skin trades (counts, not clocks): rebuilds of the contact list, steps, and the candidate
   // contacts summed over the steps (their mean is the force pass's work per step).
   double rebuilds = 0, steps = 0, candidate_steps = 0;

@@ -19,8 +19,8 @@ namespace pilebed {
 // no longer bit for bit. The sizes are those of the members checked last (LP64: a std::vector is
 // three pointers in every standard library); change them only together with this file.
 #if defined(__LP64__)
-// World::times (wall-clock and work accounting, 56 bytes) is counted here but deliberately not written: it is not state.
-static_assert(sizeof(World) == 1304, "World changed: update the checkpoint (checkpoint.cpp, checkpoint.md)");
+// World::times (wall-clock and work accounting, 64 bytes) is counted here but deliberately not written: it is not state.
+static_assert(sizeof(World) == 1312, "World changed: update the checkpoint (checkpoint.cpp, checkpoint.md)");
 static_assert(sizeof(SimParams) == 80, "SimParams changed: update write_params_attrs/read_params and the schema");
 static_assert(sizeof(Ledger) == 88, "Ledger changed: update /pilebed/ledger and the schema");
 static_assert(sizeof(Segment) == 96, "Segment changed: update /pilebed/segments and the schema");

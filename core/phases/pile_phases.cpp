@@ -282,12 +282,21 @@ Phase begin_install(World& w, PileLayout& L, StageState& st, const PileSpec& spe
   // The wall-contact cache is a function of the contact list alone (rebuilt with it), so a resumed
   // process that starts with an empty one books the same sums.
   auto cache = std::make_shared<WallContactCache>();
-  ph.after_step = [Lc, surface_y, start, n, rec, cache](World& ww, StageState& s) {
-    accumulate_drive(ww, Lc, *cache, s);
+  ph.record_every = rec;
+  ph.record_start = start;
+  ph.on_forces = [Lc, cache](const World& ww, StageState& s) { accumulate_drive(ww, Lc, *cache, s); };
+  ph.after_step = [Lc, surface_y, start, n, rec](World& ww, StageState& s) {
     const std::int64_t d = ww.step - start;
     if (d % rec == 0 || d == n) record_install(ww, Lc, surface_y, s);
   };
   return ph;
+}
+
+void attach(const Phase& ph, RunOptions& ro) {
+  ro.after_step = ph.after_step;
+  ro.after_step_every = ph.record_every;
+  ro.after_step_start = ph.record_start;
+  ro.on_forces = ph.on_forces;
 }
 
 std::vector<PileForces> end_install(World& w, const PileLayout& L, StageState& st) {
@@ -360,6 +369,8 @@ Phase begin_cure(World& w, const PileLayout& L, StageState& st, const CureSpec& 
   record_cure(w, L, start, st);
   Phase ph;
   ph.steps = n;
+  ph.record_every = rec;
+  ph.record_start = start;
   ph.after_step = [L, start, n, rec](World& ww, StageState& s) {
     const std::int64_t d = ww.step - start;
     if (d % rec == 0 || d == n) record_cure(ww, L, start, s);
@@ -447,6 +458,8 @@ Phase begin_load(World& w, const PileLayout& L, StageState& st, const LoadSpec& 
   record_load(w, L, tip0, win, st);
   Phase ph;
   ph.steps = n;
+  ph.record_every = rec;
+  ph.record_start = start;
   ph.after_step = [L, tip0, win, start, n, rec](World& ww, StageState& s) {
     const std::int64_t d = ww.step - start;
     if (d % rec == 0 || d == n) record_load(ww, L, tip0, win, s);

@@ -11,14 +11,17 @@
 #include "core/model/pile_layout.hpp"
 #include "core/model/scene.hpp"
 #include "core/model/stage_state.hpp"
+#include "core/phases/run_loop.hpp"
 
 namespace pilebed {
 
 // ---- stage phases ---------------------------------------------------------------------------------
 //
 // begin_* sets the world up for a phase (time step, velocities, ledger reference) and the stage state
-// (meta, first record), and returns the number of steps and the after_step hook for run_steps /
-// resume_or_start. The hook keeps nothing of its own: the constants it captures are recomputed the same
+// (meta, first record), and returns the number of steps and the hooks for run_steps / resume_or_start
+// (attach() puts them into the run options): the record hook with its cadence (it acts only every
+// record_every steps from record_start and on the last step, so the steps between run fused) and, for sums
+// over every step, an on_forces hook (install's driving record). The hook keeps nothing of its own: the constants it captures are recomputed the same
 // by a resumed process, and what changes lives in the World and the StageState (run_loop.hpp).
 // end_* closes the phase and summarises it. Records are series "p<pile>_<quantity>" (R_p, R_p_left,
 // R_p_right, R_p_inside, R_fi, W, R_plug, R_s, R_s_direct, R_fe, R_fo, R_t, R_ps, total; N/m), the phase's abscissa
@@ -27,7 +30,12 @@ namespace pilebed {
 struct Phase {
   std::int64_t steps = 0;
   std::function<void(World&, StageState&)> after_step;
+  std::int64_t record_every = 0, record_start = 0;
+  std::function<void(const World&, StageState&)> on_forces;
 };
+// The phase's hooks and their cadence, into the run options (RunOptions::after_step, after_step_every,
+// after_step_start, on_forces).
+void attach(const Phase& ph, RunOptions& ro);
 
 // Installation: places the layout with its tip just above the soil under it (clear_tip_level) and
 // drives it to install_depth below surface_y at (about) install_speed: the speed is lowered by less

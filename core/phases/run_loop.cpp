@@ -21,6 +21,11 @@ namespace {
 constexpr const char* kLoopKey = "run_loop";
 constexpr std::int64_t kChunk = 64;  // steps between looks at the clock when no hook runs every step
 
+// Steps from `step` to the next multiple of `every` counted from `start` (every > 0, step >= start): 1 .. every.
+std::int64_t steps_to_next(std::int64_t step, std::int64_t start, std::int64_t every) {
+  return every - (step - start) % every;
+}
+
 bool file_exists(const std::string& p) {
   struct stat st {};
   return ::stat(p.c_str(), &st) == 0;
@@ -94,22 +99,32 @@ double seconds_since(std::chrono::steady_clock::time_point a) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
 }
 
-// One stretch of steps: a single step and the hook (its time booked as measurement), or without a hook
-// a chunk the engine may fuse (same bits, one pass fewer) that ends on the next checkpoint and ledger
-// steps, short enough for the wall clock and the progress line to be looked at often.
+// One stretch of steps: a single step and the hook where the hook runs after every step, else a chunk the
+// engine may fuse (same bits, one pass fewer) that ends on the next checkpoint, ledger and hook steps, short
+// enough for the wall clock and the progress line to be looked at often; then the hook if this is one of its
+// steps (its time, and on_forces', booked as measurement).
 void step_stretch(World& w, const RunOptions& opt, StageState& state, const LoopRange& r, std::int64_t ledger_every,
                   PhaseTimes& times) {
-  if (opt.after_step) {
-    step_once(w);
+  std::function<void(const World&)> observe;
+  if (opt.on_forces) observe = [&opt, &state](const World& ww) { opt.on_forces(ww, state); };
+  std::int64_t n = 1;
+  const bool every_step = opt.after_step && opt.after_step_every <= 0;
+  if (!every_step) {
+    n = std::min<std::int64_t>(r.target - w.step, kChunk);
+    if (opt.checkpoint_every_steps > 0) n = std::min(n, opt.checkpoint_every_steps - w.step % opt.checkpoint_every_steps);
+    n = std::min(n, steps_to_next(w.step, r.start, ledger_every));
+    if (opt.after_step && w.step >= opt.after_step_start)
+      n = std::min(n, steps_to_next(w.step, opt.after_step_start, opt.after_step_every));
+  }
+  if (every_step) step_once(w, observe);
+  else advance(w, n, {}, observe);
+  if (!opt.after_step) return;
+  if (every_step || w.step == r.target ||
+      (w.step > opt.after_step_start && (w.step - opt.after_step_start) % opt.after_step_every == 0)) {
     const auto tm = std::chrono::steady_clock::now();
     opt.after_step(w, state);
     times.measure += seconds_since(tm);
-    return;
   }
-  std::int64_t n = std::min<std::int64_t>(r.target - w.step, kChunk);
-  if (opt.checkpoint_every_steps > 0) n = std::min(n, opt.checkpoint_every_steps - w.step % opt.checkpoint_every_steps);
-  n = std::min(n, ledger_every - (w.step - r.start) % ledger_every);
-  advance(w, n);
 }
 
 }  // namespace
@@ -120,6 +135,7 @@ void engine_times(const StepTimes& now, const StepTimes& start, PhaseTimes& t) {
   t.forces = now.forces - start.forces;
   t.integrate = now.integrate - start.integrate;
   t.guards = now.guards - start.guards;
+  t.measure += now.observe - start.observe;
   t.rebuilds = now.rebuilds - start.rebuilds;
   t.steps = now.steps - start.steps;
   t.candidate_steps = now.candidate_steps - start.candidate_steps;

@@ -48,8 +48,16 @@ struct RunOptions {
   // study Fig. 6) every this many steps of the run and at its end; 0: about 400 rows a run.
   std::int64_t ledger_every = 0;
   std::string label;            // for progress lines; empty: the stage name
-  // Runs after every step; may change the World (a loading ramp, say) and record into the state.
+  // Runs at the step boundary; may change the World (a loading ramp, say) and record into the state. With
+  // after_step_every = 0 after every step; with k > 0 after the steps k, 2k, ... from the world step
+  // after_step_start and after the last step of the run, and the steps between are advanced with their
+  // passes fused (the same bits: a hook that acts only on those steps may say so and gain the fusing).
   std::function<void(World&, StageState&)> after_step;
+  std::int64_t after_step_every = 0;
+  std::int64_t after_step_start = 0;
+  // Runs in every step once its forces are known (engine.hpp, advance's on_forces: positions, contacts and
+  // forces of the step's end, the passes still fused); for sums over every step (the driving record).
+  std::function<void(const World&, StageState&)> on_forces;
   // Called after every step; empty: a Progress bar or log lines on stderr.
   std::function<void(const RunProgress&)> progress;
 };
@@ -58,7 +66,7 @@ struct RunOptions {
 // and the run loop's own work around them.
 struct PhaseTimes {
   double neighbour = 0, forces = 0, integrate = 0, guards = 0;  // the engine's (StepTimes)
-  double measure = 0;     // the stage's hook after each step (pile forces, records)
+  double measure = 0;     // the stage's hooks (pile forces, records): after_step and on_forces
   double ledger = 0;      // energy ledger rows of the stage's series
   double checkpoint = 0;  // rolling checkpoints
   double total = 0;       // the whole loop; what the parts leave is progress lines and bookkeeping
