@@ -39,6 +39,15 @@ inline void finish_driven(const BodyPass& P, std::int64_t b, bool fuse, DriftBou
 
 }  // namespace
 
+DriftBounds kick_drift_scalar(const BodyPass& P, std::int64_t b0, std::int64_t b1) {
+  DriftBounds out;
+  for (std::int64_t b = b0; b < b1; ++b) {
+    out.dmax2 = std::max(out.dmax2, kick_drift_body(P, b));
+    out.vk = std::max(out.vk, kinematic_speed(P, b));
+  }
+  return out;
+}
+
 DriftBounds gather_kick_scalar(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse) {
   DriftBounds out;
   for (std::int64_t b = b0; b < b1; ++b) {
@@ -203,24 +212,47 @@ inline bool uniform_elements(const BodyPass& P, std::int64_t b, int n) {
   return true;
 }
 
-// Four dynamic bodies b .. b + 3, fused: gather, both half-kicks, drift and rotation in lanes, then their
-// elements (in lanes where the bodies own one or two elements each, else body by body).
-PILEBED_AVX2 double gather_kick_drift4(const BodyPass& P, std::int64_t b) {
+// The four gathers of dynamic bodies b .. b + 3, stored as their forces and torques.
+struct Force4 {
+  __m256d fx, fy, tq;
+};
+PILEBED_AVX2 inline Force4 gather4(const BodyPass& P, std::int64_t b) {
   alignas(32) double g[3][4];
   for (int i = 0; i < 4; ++i) gather_body(P, b + i, g[0][i], g[1][i], g[2][i]);
-  const __m256d fx = _mm256_load_pd(g[0]), fy = _mm256_load_pd(g[1]), tq = _mm256_load_pd(g[2]);
-  _mm256_storeu_pd(P.fx + b, fx);
-  _mm256_storeu_pd(P.fy + b, fy);
-  _mm256_storeu_pd(P.tq + b, tq);
-  const __m256d h = _mm256_set1_pd(P.h), dt = _mm256_set1_pd(P.dt);
+  const Force4 F{_mm256_load_pd(g[0]), _mm256_load_pd(g[1]), _mm256_load_pd(g[2])};
+  _mm256_storeu_pd(P.fx + b, F.fx);
+  _mm256_storeu_pd(P.fy + b, F.fy);
+  _mm256_storeu_pd(P.tq + b, F.tq);
+  return F;
+}
+
+// A half-kick's increments h·(f/m + g), h·τ/I of four bodies.
+struct Kick4 {
+  __m256d ax, ay, aw;
+};
+PILEBED_AVX2 inline Kick4 kick4(const BodyPass& P, std::int64_t b, const Force4& F) {
+  const __m256d h = _mm256_set1_pd(P.h);
   const __m256d im = _mm256_loadu_pd(P.im + b), iI = _mm256_loadu_pd(P.iI + b);
-  const __m256d ax = _mm256_mul_pd(h, _mm256_add_pd(_mm256_mul_pd(fx, im), _mm256_set1_pd(P.gx)));
-  const __m256d ay = _mm256_mul_pd(h, _mm256_add_pd(_mm256_mul_pd(fy, im), _mm256_set1_pd(P.gy)));
-  const __m256d aw = _mm256_mul_pd(h, _mm256_mul_pd(tq, iI));
+  return {_mm256_mul_pd(h, _mm256_add_pd(_mm256_mul_pd(F.fx, im), _mm256_set1_pd(P.gx))),
+          _mm256_mul_pd(h, _mm256_add_pd(_mm256_mul_pd(F.fy, im), _mm256_set1_pd(P.gy))),
+          _mm256_mul_pd(h, _mm256_mul_pd(F.tq, iI))};
+}
+
+// Four dynamic bodies b .. b + 3: the half-kick (twice, fused: the second half of this step and the first of
+// the next, the same increments), drift and rotation in lanes, then their elements (in lanes where the bodies
+// own one or two elements each, else body by body). Returns the largest squared element displacement.
+PILEBED_AVX2 double kick_drift4(const BodyPass& P, std::int64_t b, const Force4& F, bool twice) {
+  const Kick4 K = kick4(P, b, F);
+  const __m256d dt = _mm256_set1_pd(P.dt);
   Pose4 Q;
-  Q.vx = _mm256_add_pd(_mm256_add_pd(_mm256_loadu_pd(P.vx + b), ax), ax);
-  Q.vy = _mm256_add_pd(_mm256_add_pd(_mm256_loadu_pd(P.vy + b), ay), ay);
-  Q.om = _mm256_add_pd(_mm256_add_pd(_mm256_loadu_pd(P.om + b), aw), aw);
+  Q.vx = _mm256_add_pd(_mm256_loadu_pd(P.vx + b), K.ax);
+  Q.vy = _mm256_add_pd(_mm256_loadu_pd(P.vy + b), K.ay);
+  Q.om = _mm256_add_pd(_mm256_loadu_pd(P.om + b), K.aw);
+  if (twice) {
+    Q.vx = _mm256_add_pd(Q.vx, K.ax);
+    Q.vy = _mm256_add_pd(Q.vy, K.ay);
+    Q.om = _mm256_add_pd(Q.om, K.aw);
+  }
   Q.x = _mm256_add_pd(_mm256_loadu_pd(P.x + b), _mm256_mul_pd(dt, Q.vx));
   Q.y = _mm256_add_pd(_mm256_loadu_pd(P.y + b), _mm256_mul_pd(dt, Q.vy));
   const __m256d phi = _mm256_mul_pd(dt, Q.om);
@@ -252,14 +284,26 @@ PILEBED_AVX2 double gather_kick_drift4(const BodyPass& P, std::int64_t b) {
   return std::max(std::max(d4[0], d4[1]), std::max(d4[2], d4[3]));
 }
 
+inline bool four_dynamic(const BodyPass& P, std::int64_t b, std::int64_t b1) {
+  return b + 4 <= b1 && P.kind[b] == BodyKind::Dynamic && P.kind[b + 1] == BodyKind::Dynamic &&
+         P.kind[b + 2] == BodyKind::Dynamic && P.kind[b + 3] == BodyKind::Dynamic;
+}
+
 PILEBED_AVX2 DriftBounds gather_kick_avx2_body(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick,
                                                bool fuse) {
   DriftBounds out;
   std::int64_t b = b0;
   while (b < b1) {
-    if (kick && fuse && b + 4 <= b1 && P.kind[b] == BodyKind::Dynamic && P.kind[b + 1] == BodyKind::Dynamic &&
-        P.kind[b + 2] == BodyKind::Dynamic && P.kind[b + 3] == BodyKind::Dynamic) {
-      out.dmax2 = std::max(out.dmax2, gather_kick_drift4(P, b));
+    if (kick && four_dynamic(P, b, b1)) {
+      const Force4 F = gather4(P, b);
+      if (fuse) {
+        out.dmax2 = std::max(out.dmax2, kick_drift4(P, b, F, true));
+      } else {  // the second half-kick alone
+        const Kick4 K = kick4(P, b, F);
+        _mm256_storeu_pd(P.vx + b, _mm256_add_pd(_mm256_loadu_pd(P.vx + b), K.ax));
+        _mm256_storeu_pd(P.vy + b, _mm256_add_pd(_mm256_loadu_pd(P.vy + b), K.ay));
+        _mm256_storeu_pd(P.om + b, _mm256_add_pd(_mm256_loadu_pd(P.om + b), K.aw));
+      }
       b += 4;
       continue;
     }
@@ -275,9 +319,31 @@ PILEBED_AVX2 DriftBounds gather_kick_avx2_body(const BodyPass& P, std::int64_t b
   return out;
 }
 
+PILEBED_AVX2 DriftBounds kick_drift_avx2_body(const BodyPass& P, std::int64_t b0, std::int64_t b1) {
+  DriftBounds out;
+  std::int64_t b = b0;
+  while (b < b1) {
+    if (four_dynamic(P, b, b1)) {
+      const Force4 F{_mm256_loadu_pd(P.fx + b), _mm256_loadu_pd(P.fy + b), _mm256_loadu_pd(P.tq + b)};
+      out.dmax2 = std::max(out.dmax2, kick_drift4(P, b, F, false));
+      b += 4;
+      continue;
+    }
+    out.dmax2 = std::max(out.dmax2, kick_drift_body(P, b));
+    out.vk = std::max(out.vk, kinematic_speed(P, b));
+    ++b;
+  }
+  return out;
+}
+
 #undef PILEBED_AVX2
 
 }  // namespace
+
+DriftBounds kick_drift_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1) {
+  if (!__builtin_cpu_supports("avx2")) return kick_drift_scalar(P, b0, b1);
+  return kick_drift_avx2_body(P, b0, b1);
+}
 
 DriftBounds gather_kick_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse) {
   if (!__builtin_cpu_supports("avx2")) return gather_kick_scalar(P, b0, b1, kick, fuse);
@@ -285,6 +351,10 @@ DriftBounds gather_kick_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1
 }
 
 #else  // no x86-64: the scalar pass only
+
+DriftBounds kick_drift_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1) {
+  return kick_drift_scalar(P, b0, b1);
+}
 
 DriftBounds gather_kick_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse) {
   return gather_kick_scalar(P, b0, b1, kick, fuse);

@@ -137,4 +137,9 @@ DriftBounds gather_kick_scalar(const BodyPass& P, std::int64_t b0, std::int64_t 
 // The same with AVX2 (only where vector_kernel_available(); the same bits).
 DriftBounds gather_kick_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse);
 
+// Bodies [b0, b1) from a step boundary: the first half-kick from the stored forces, the drift and the
+// elements (kick_drift_body), with the bounds of the drift; scalar and AVX2 (the same bits).
+DriftBounds kick_drift_scalar(const BodyPass& P, std::int64_t b0, std::int64_t b1);
+DriftBounds kick_drift_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1);
+
 }  // namespace pilebed

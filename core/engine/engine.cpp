@@ -44,14 +44,19 @@ void after_drift(World& w, double dmax2, double vk) {
 // The first half of a step from a step boundary: kick, drift, sync, skin test.
 void begin_step(World& w) {
   const auto t0 = StepClock::now();
+  constexpr std::int64_t kBlock = 256;
   const BodyPass P(w);
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
+  const std::int64_t nblocks = (nb + kBlock - 1) / kBlock;
+  const bool vec = vector_kernel_enabled();
   double dmax2 = 0;
   double vk = 0;
 #pragma omp parallel for schedule(static) reduction(max : dmax2, vk)
-  for (std::int64_t b = 0; b < nb; ++b) {
-    dmax2 = std::max(dmax2, kick_drift_body(P, b));
-    vk = std::max(vk, kinematic_speed(P, b));
+  for (std::int64_t blk = 0; blk < nblocks; ++blk) {
+    const std::int64_t b0 = blk * kBlock, b1 = std::min(nb, b0 + kBlock);
+    const DriftBounds d = vec ? kick_drift_avx2(P, b0, b1) : kick_drift_scalar(P, b0, b1);
+    dmax2 = std::max(dmax2, d.dmax2);
+    vk = std::max(vk, d.vk);
   }
   w.times.integrate += seconds_since(t0);
   after_drift(w, dmax2, vk);
