@@ -58,7 +58,8 @@ struct RunOptions {
   // Runs in every step once its forces are known (engine.hpp, advance's on_forces: positions, contacts and
   // forces of the step's end, the passes still fused); for sums over every step (the driving record).
   std::function<void(const World&, StageState&)> on_forces;
-  // Called after every step; empty: a Progress bar or log lines on stderr.
+  // Called after every stretch of steps (one step where after_step runs after every step, else at most 64);
+  // empty: a Progress bar or log lines on stderr.
   std::function<void(const RunProgress&)> progress;
 };
 
