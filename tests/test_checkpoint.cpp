@@ -902,6 +902,56 @@ TEST(RunLoop, ResumedRunEqualsUninterrupted) {
   expect_same_world(ref, w2);
 }
 
+// A hook with a cadence runs on its steps only (every k from its start, and the last), an on_forces hook in
+// every step with the step's end positions and forces (what an every-step hook at the boundary reads); the
+// stretches between are fused, and the world ends in the bits of a run whose hook runs after every step.
+TEST(RunLoop, AHookWithACadenceRunsOnItsStepsAndTheStepsBetweenKeepTheirBits) {
+  const OneThread one;
+  const std::int64_t n = 250, k = 60;
+  // The vertical contact forces summed in list order: what a driving record reads.
+  auto sum_fy = [](const World& w) {
+    double f = 0;
+    for (const ContactForce& c : w.cforce) f += c.fy;
+    return f;
+  };
+  auto hooks = [&sum_fy](RunOptions& o, std::vector<double>& at, std::vector<double>& fy) {
+    o.after_step = [&at](World& w, StageState&) { at.push_back(static_cast<double>(w.step)); };
+    o.on_forces = [&fy, &sum_fy](const World& w, StageState&) { fy.push_back(sum_fy(w)); };
+  };
+  World a = run_scene();
+  StageState sa;
+  const std::int64_t s0 = a.step;
+  RunOptions oa = quiet(n, 0, "");
+  std::vector<double> at_a, fy_a;
+  hooks(oa, at_a, fy_a);
+  oa.after_step_every = k;
+  oa.after_step_start = s0;
+  run_steps(a, oa, sa, test_provenance());
+
+  World b = run_scene();
+  StageState sb;
+  RunOptions ob = quiet(n, 0, "");
+  std::vector<double> at_b, fy_b;
+  hooks(ob, at_b, fy_b);  // after every step: nothing fused
+  std::vector<double> fy_boundary;
+  ob.after_step = [&at_b, &fy_boundary, &sum_fy](World& w, StageState&) {
+    at_b.push_back(static_cast<double>(w.step));
+    fy_boundary.push_back(sum_fy(w));
+  };
+  run_steps(b, ob, sb, test_provenance());
+
+  const std::vector<double> expected = {static_cast<double>(s0 + 60), static_cast<double>(s0 + 120),
+                                        static_cast<double>(s0 + 180), static_cast<double>(s0 + 240),
+                                        static_cast<double>(s0 + 250)};
+  EXPECT_EQ(at_a, expected);
+  EXPECT_EQ(at_b.size(), static_cast<std::size_t>(n));
+  ASSERT_EQ(fy_a.size(), static_cast<std::size_t>(n));  // once in every step
+  EXPECT_EQ(fy_a, fy_b);
+  EXPECT_EQ(fy_a, fy_boundary);  // inside the step = at its boundary
+  EXPECT_NE(fy_a.front(), fy_a.back());  // the force read moves: the comparison can fail
+  expect_same_world(a, b);
+}
+
 TEST(RunLoop, RefusesTheRollingFileOfAnotherRun) {
   const OneThread one;
   TempDir dir;
