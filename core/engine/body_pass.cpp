@@ -2,10 +2,8 @@
 
 #include <bit>
 
-#if defined(__x86_64__)
-#include <immintrin.h>
-#define PILEBED_HAVE_AVX2_BODY_PASS 1
-#endif
+#include "core/engine/avx2.hpp"
+#include "core/engine/pair_forces.hpp"
 
 namespace pilebed {
 
@@ -82,11 +80,11 @@ DriftBounds gather_kick_scalar(const BodyPass& P, std::int64_t b0, std::int64_t 
   return out;
 }
 
-#if PILEBED_HAVE_AVX2_BODY_PASS
+#if PILEBED_HAVE_AVX2
 
 namespace {
 
-#define PILEBED_AVX2 __attribute__((target("avx2")))
+using avx2::transpose4;
 
 // One element's contacts, summed in its partner-id order: lanes force x, force y, torque (the fourth lane
 // is not used). A contact's record (fx, fy, ta, tb) is one 32-byte load; side b takes (−fx, −fy, tb), picked
@@ -120,15 +118,6 @@ PILEBED_AVX2 inline void gather_body(const BodyPass& P, std::int64_t b, double& 
     fy += ey;
     tq += et + (rx * ey - ry * ex);
   }
-}
-
-PILEBED_AVX2 inline void transpose4(__m256d& r0, __m256d& r1, __m256d& r2, __m256d& r3) {
-  const __m256d t0 = _mm256_unpacklo_pd(r0, r1), t1 = _mm256_unpackhi_pd(r0, r1);
-  const __m256d t2 = _mm256_unpacklo_pd(r2, r3), t3 = _mm256_unpackhi_pd(r2, r3);
-  r0 = _mm256_permute2f128_pd(t0, t2, 0x20);
-  r1 = _mm256_permute2f128_pd(t1, t3, 0x20);
-  r2 = _mm256_permute2f128_pd(t0, t2, 0x31);
-  r3 = _mm256_permute2f128_pd(t1, t3, 0x31);
 }
 
 // rotate() on four lanes: the series where every |φ| is below its limit, the library's sin and cos in the
@@ -336,17 +325,15 @@ PILEBED_AVX2 DriftBounds kick_drift_avx2_body(const BodyPass& P, std::int64_t b0
   return out;
 }
 
-#undef PILEBED_AVX2
-
 }  // namespace
 
 DriftBounds kick_drift_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1) {
-  if (!__builtin_cpu_supports("avx2")) return kick_drift_scalar(P, b0, b1);
+  if (!vector_kernel_available()) return kick_drift_scalar(P, b0, b1);
   return kick_drift_avx2_body(P, b0, b1);
 }
 
 DriftBounds gather_kick_avx2(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse) {
-  if (!__builtin_cpu_supports("avx2")) return gather_kick_scalar(P, b0, b1, kick, fuse);
+  if (!vector_kernel_available()) return gather_kick_scalar(P, b0, b1, kick, fuse);
   return gather_kick_avx2_body(P, b0, b1, kick, fuse);
 }
 

@@ -1,12 +1,10 @@
 #include "core/engine/engine.hpp"
 
 #include <algorithm>
-#include <bit>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
-#include <utility>
 
 #include "core/engine/body_pass.hpp"
 #include "core/engine/contact_law.hpp"
@@ -41,25 +39,36 @@ void after_drift(World& w, double dmax2, double vk) {
   }
 }
 
-// The first half of a step from a step boundary: kick, drift, sync, skin test.
-void begin_step(World& w) {
-  const auto t0 = StepClock::now();
+// A body pass (body_pass.hpp) over blocks of bodies shared out among the threads: each block's bodies and
+// their elements are written by one thread only, and the drift bounds are reduced by max (exact in any
+// order). pass(b0, b1) runs on the bodies [b0, b1).
+template <class Pass>
+DriftBounds over_body_blocks(const World& w, Pass pass) {
   constexpr std::int64_t kBlock = 256;
-  const BodyPass P(w);
   const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
   const std::int64_t nblocks = (nb + kBlock - 1) / kBlock;
-  const bool vec = vector_kernel_enabled();
-  double dmax2 = 0;
-  double vk = 0;
+  double dmax2 = 0, vk = 0;
 #pragma omp parallel for schedule(static) reduction(max : dmax2, vk)
   for (std::int64_t blk = 0; blk < nblocks; ++blk) {
     const std::int64_t b0 = blk * kBlock, b1 = std::min(nb, b0 + kBlock);
-    const DriftBounds d = vec ? kick_drift_avx2(P, b0, b1) : kick_drift_scalar(P, b0, b1);
+    const DriftBounds d = pass(b0, b1);
     dmax2 = std::max(dmax2, d.dmax2);
     vk = std::max(vk, d.vk);
   }
+  return {dmax2, vk};
+}
+
+// The first half of a step from a step boundary: kick, drift, sync, skin test; the AVX2 pass where the
+// force kernel is the vector one, the same bits either way.
+void begin_step(World& w) {
+  const auto t0 = StepClock::now();
+  const BodyPass P(w);
+  const bool vec = vector_kernel_enabled();
+  const DriftBounds d = over_body_blocks(w, [&](std::int64_t b0, std::int64_t b1) {
+    return vec ? kick_drift_avx2(P, b0, b1) : kick_drift_scalar(P, b0, b1);
+  });
   w.times.integrate += seconds_since(t0);
-  after_drift(w, dmax2, vk);
+  after_drift(w, d.dmax2, d.vk);
 }
 
 // Element–element contacts (pair_forces.cpp), in blocks of contacts shared out among the threads: the
@@ -167,24 +176,14 @@ bool compute_forces(World& w, double dt_hist) {
   return bad != 0;
 }
 
-// The body pass after the forces (body_pass.hpp), in blocks of bodies shared out among the threads: the
-// AVX2 version where the force kernel is the vector one, the scalar one otherwise, the same bits either way.
+// The body pass after the forces (body_pass.hpp), the AVX2 one where the force kernel is the vector one.
 // Returns, when fused, the squared skin displacement and the largest kinematic speed (after_drift's inputs).
-std::pair<double, double> gather_kick(World& w, bool kick, bool fuse) {
-  constexpr std::int64_t kBlock = 256;
-  const std::int64_t nb = static_cast<std::int64_t>(w.bx.size());
-  const std::int64_t nblocks = (nb + kBlock - 1) / kBlock;
+DriftBounds gather_kick(World& w, bool kick, bool fuse) {
   const BodyPass P(w);
   const bool vec = vector_kernel_enabled();
-  double dmax2 = 0, vk = 0;
-#pragma omp parallel for schedule(static) reduction(max : dmax2, vk)
-  for (std::int64_t blk = 0; blk < nblocks; ++blk) {
-    const std::int64_t b0 = blk * kBlock, b1 = std::min(nb, b0 + kBlock);
-    const DriftBounds d = vec ? gather_kick_avx2(P, b0, b1, kick, fuse) : gather_kick_scalar(P, b0, b1, kick, fuse);
-    dmax2 = std::max(dmax2, d.dmax2);
-    vk = std::max(vk, d.vk);
-  }
-  return {dmax2, vk};
+  return over_body_blocks(w, [&](std::int64_t b0, std::int64_t b1) {
+    return vec ? gather_kick_avx2(P, b0, b1, kick, fuse) : gather_kick_scalar(P, b0, b1, kick, fuse);
+  });
 }
 
 [[noreturn]] void report_overlap(const World& w) {
@@ -328,7 +327,7 @@ void finish_step(World& w, bool fuse, const std::function<void(const World&)>& o
     t1 = t2;
   }
   fuse = fuse && !bad;
-  const auto [dmax2, vk] = gather_kick(w, true, fuse);
+  const DriftBounds d = gather_kick(w, true, fuse);
   ++w.step;
   w.time += w.params.dt;
   w.times.integrate += seconds_since(t1);
@@ -338,7 +337,7 @@ void finish_step(World& w, bool fuse, const std::function<void(const World&)>& o
     guards(w);
     w.times.guards += seconds_since(t2);
   }
-  if (fuse) after_drift(w, dmax2, vk);
+  if (fuse) after_drift(w, d.dmax2, d.vk);
 }
 
 }  // namespace

@@ -4,12 +4,9 @@
 #include <atomic>
 #include <cmath>
 
+#include "core/engine/avx2.hpp"
 #include "core/engine/contact_law.hpp"
 
-#if defined(__x86_64__)
-#include <immintrin.h>
-#define PILEBED_HAVE_AVX2_KERNEL 1
-#endif
 
 namespace pilebed {
 
@@ -66,7 +63,7 @@ int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k
 void set_vector_kernel(bool on) { g_vector_on.store(on); }
 bool vector_kernel_enabled() { return g_vector_on.load() && vector_kernel_available(); }
 
-#if PILEBED_HAVE_AVX2_KERNEL
+#if PILEBED_HAVE_AVX2
 
 bool vector_kernel_available() {
   static const bool has = __builtin_cpu_supports("avx2");
@@ -75,18 +72,7 @@ bool vector_kernel_available() {
 
 namespace {
 
-#define PILEBED_AVX2 __attribute__((target("avx2")))
-
-// Rows (one record of four doubles per lane) to columns (one field across the four lanes), and back: the
-// transpose is its own inverse.
-PILEBED_AVX2 inline void transpose4(__m256d& r0, __m256d& r1, __m256d& r2, __m256d& r3) {
-  const __m256d t0 = _mm256_unpacklo_pd(r0, r1), t1 = _mm256_unpackhi_pd(r0, r1);
-  const __m256d t2 = _mm256_unpacklo_pd(r2, r3), t3 = _mm256_unpackhi_pd(r2, r3);
-  r0 = _mm256_permute2f128_pd(t0, t2, 0x20);
-  r1 = _mm256_permute2f128_pd(t1, t3, 0x20);
-  r2 = _mm256_permute2f128_pd(t0, t2, 0x31);
-  r3 = _mm256_permute2f128_pd(t1, t3, 0x31);
-}
+using avx2::transpose4;
 
 // The fields of four elements: position and velocity (the first half of each ElemHot line), spin and radius.
 struct Lanes {
@@ -229,7 +215,6 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
 }
 
 #undef PILEBED_PARAM
-#undef PILEBED_AVX2
 
 }  // namespace
 
