@@ -84,11 +84,13 @@ bench: build
 # The demo pipeline: one bed, three cases, report and figures under runs/demo/.
 run: build
 	OMP_WAIT_POLICY=passive $(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD)
+	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/demo/index.sqlite costs
 	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
 
 # The study scale (≈23,500 clumps): hours on 2 cores; resumable, branches in parallel with -j2.
 paper: build
 	$(MAKE) -f workflows/pipeline.mk SCALE=paper BUILD=$(BUILD)
+	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/paper/index.sqlite costs
 
 # An ensemble: N beds of SCALE from the seeds SEED0 .. SEED0 + N − 1 (each seed keys every random number
 # of its bed, so bed k is the same on any machine and thread count; the seed is recorded in the index),

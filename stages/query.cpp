@@ -44,6 +44,45 @@ Table lineage_table(const std::vector<pilebed::RunRecord>& runs) {
   return t;
 }
 
+// `costs`: the metrics every stepping stage records of its time (results_schema/index.md, "metrics"), one
+// row per finished run, each phase as a share of the stepping loop (the rest of the wall time is reading the
+// input and writing the output), then a row for all of them. A resumed stage's wall time and steps count its
+// interrupted attempts; its phases count the last attempt (their shares are of its own loop).
+constexpr const char* kCostsSql = R"sql(
+WITH m AS (
+  SELECT run_id,
+         max(CASE name WHEN 'world_elements' THEN value END) AS elements,
+         max(CASE name WHEN 'time_loop_s' THEN value END) AS loop_s,
+         max(CASE name WHEN 'time_forces_s' THEN value END) AS forces_s,
+         max(CASE name WHEN 'time_integrate_s' THEN value END) AS integrate_s,
+         max(CASE name WHEN 'time_neighbour_s' THEN value END) AS neighbour_s,
+         max(CASE name WHEN 'time_guards_s' THEN value END) AS guards_s,
+         max(CASE name WHEN 'time_measure_s' THEN value END) AS measure_s,
+         max(CASE name WHEN 'time_ledger_s' THEN value END) AS ledger_s,
+         max(CASE name WHEN 'time_checkpoint_s' THEN value END) AS checkpoint_s,
+         max(CASE name WHEN 'peak_rss_mib' THEN value END) AS peak_rss_mib
+  FROM metrics GROUP BY run_id),
+s AS (
+  SELECT r.run_id, r.stage, COALESCE(c.name, '(shared)') AS case_name, r.threads, r.steps, r.wall_time_s,
+         1000.0 * r.wall_time_s / r.steps AS ms_per_step,
+         r.steps * m.elements / r.wall_time_s AS element_steps_per_s,
+         m.loop_s, m.forces_s / m.loop_s AS forces, m.integrate_s / m.loop_s AS integrate,
+         m.neighbour_s / m.loop_s AS neighbour, m.guards_s / m.loop_s AS guards, m.measure_s / m.loop_s AS measure,
+         m.ledger_s / m.loop_s AS ledger, m.checkpoint_s / m.loop_s AS checkpoints,
+         (m.loop_s - m.forces_s - m.integrate_s - m.neighbour_s - m.guards_s - m.measure_s - m.ledger_s
+          - m.checkpoint_s) / m.loop_s AS other,
+         m.peak_rss_mib, (julianday(r.ended_at) - julianday(r.started_at)) * 86400 AS span_s, r.started_at, r.ended_at
+  FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id LEFT JOIN m ON m.run_id = r.run_id
+  WHERE r.status = 'ok'),
+t AS (
+  SELECT * FROM s
+  UNION ALL
+    SELECT NULL, '(all)', NULL, NULL, sum(steps), sum(wall_time_s), NULL, NULL, sum(loop_s), NULL, NULL, NULL, NULL,
+         NULL, NULL, NULL, NULL, max(peak_rss_mib), (julianday(max(ended_at)) - julianday(min(started_at))) * 86400,
+         min(started_at), max(ended_at)
+  FROM s HAVING count(*) > 0)
+SELECT * FROM t ORDER BY run_id IS NULL, run_id)sql";
+
 // The subcommands and their options, as parsed.
 struct QueryCli {
   std::string index_path, format = "table";
@@ -51,7 +90,7 @@ struct QueryCli {
   std::int64_t run_id = 0;
   bool ensemble = false;
   CLI::App *runs = nullptr, *cases = nullptr, *lineage = nullptr, *table2 = nullptr, *ratios = nullptr,
-           *studies = nullptr, *sql = nullptr;
+           *studies = nullptr, *costs = nullptr, *sql = nullptr;
 };
 
 void add_options(CLI::App& app, QueryCli& q) {
@@ -79,6 +118,10 @@ void add_options(CLI::App& app, QueryCli& q) {
       "studies", "speed against accuracy: one row per variant of each study (its cost, its answer, its change "
                  "against the study's reference and against halving and doubling, the quasi-static check)");
   q.studies->add_option("--study", q.study, "only this study (e.g. load_rate)");
+  q.costs = app.add_subcommand(
+      "costs", "where the time went: per finished run its threads, steps, wall time, milliseconds a step, "
+               "element-steps a second, each phase's share of the stepping loop and peak resident memory; then "
+               "all of them: steps and wall times summed, the largest memory, first start to last end");
   q.sql = app.add_subcommand("sql", "run one read-only SQL statement");
   q.sql->add_option("STATEMENT", q.statement, "e.g. \"SELECT * FROM metrics\"")->required();
 }
@@ -106,6 +149,7 @@ Table run_query(const Index& index, const QueryCli& q) {
   if (*q.table2)
     return index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kTable2CaseOrder) + ", load_run_id");
   if (*q.ratios) return index.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
+  if (*q.costs) return index.query(kCostsSql);
   if (*q.studies)
     return index.query("SELECT * FROM study_variants WHERE (?1 = '' OR study = ?1) ORDER BY study, seed, value, variant",
                        {q.study});
@@ -130,7 +174,7 @@ int main(int argc, char** argv) {
     return app.exit(e) == 0 ? kExitOk : kExitInput;
   }
   if (app.get_subcommands().empty()) {
-    std::cerr << "pilebed-query: expected a subcommand: runs, cases, lineage, table2, ratios, studies or sql (see --help)\n";
+    std::cerr << "pilebed-query: expected a subcommand: runs, cases, lineage, table2, ratios, studies, costs or sql (see --help)\n";
     return kExitInput;
   }
 

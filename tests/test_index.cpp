@@ -3,6 +3,7 @@
 #include "core/io/index.hpp"
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 #include <signal.h>
 #include <sqlite3.h>
 #include <sys/wait.h>
@@ -933,4 +934,69 @@ TEST_F(IndexTest, QueryToolExitCodes) {
   EXPECT_EQ(run("--index '" + file() + "' lineage 99"), 2);
   EXPECT_EQ(run("--index '" + file() + "' nonsense"), 2);
   EXPECT_EQ(run("--version"), 0);
+}
+
+// pilebed-query costs on runs whose times are known: each metric lands in its column, the shares are of
+// the stepping loop, and the last row sums the runs (the numbers below are worked by hand from the inputs).
+TEST_F(IndexTest, QueryCostsGivesEachRunsPhasesAndTheirSum) {
+  const fs::path tool = fs::path(PILEBED_BINARY_DIR) / "pilebed-query";
+  if (!fs::exists(tool)) GTEST_SKIP() << tool << " not built";
+  {
+    Index ix(file());
+    auto stepping = [&](Stage stage, std::optional<std::int64_t> parent, std::optional<CaseRecord> c, int threads,
+                        std::int64_t steps, double wall, double elements, std::vector<double> phases, double rss) {
+      RunRecord r = run_of(stage, parent, std::move(c));
+      r.threads = threads;
+      const auto id = ix.begin_run(r);
+      const char* names[] = {"time_loop_s",   "time_forces_s", "time_integrate_s",  "time_neighbour_s",
+                             "time_guards_s", "time_measure_s", "time_ledger_s", "time_checkpoint_s"};
+      std::vector<Metric> m{{"world_elements", elements, "-"}, {"peak_rss_mib", rss, "MiB"}};
+      for (std::size_t i = 0; i < phases.size(); ++i) m.push_back({names[i], phases[i], "s"});
+      ix.add_metrics(id, m);
+      RunFinish f;
+      f.wall_time_s = wall;
+      f.steps = steps;
+      ix.finish_run(id, RunStatus::ok, f);
+      return id;
+    };
+    const auto fit = ix.begin_run(run_of(Stage::fit, std::nullopt));
+    ix.finish_run(fit, RunStatus::ok);
+    const auto bed = stepping(Stage::deposit, fit, std::nullopt, 2, 1000, 10.0, 500, {8, 4, 2, 1, 0.5, 0, 0.25, 0.25}, 100);
+    stepping(Stage::install, bed, case_of("single_open"), 1, 2000, 30.0, 600, {25, 10, 10, 2.5, 0, 1.25, 0, 0}, 120);
+    const auto failed = ix.begin_run(run_of(Stage::cure, bed, case_of("single_open")));
+    ix.finish_run(failed, RunStatus::failed);  // not a cost of the results: left out
+  }
+  const std::string cmd = "'" + tool.string() + "' --index '" + file() + "' --format json costs > '" + file("out.json") + "'";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  const auto rows = nlohmann::json::parse(read_file(file("out.json")));
+  ASSERT_EQ(rows.size(), 4u);  // fit, deposit, install, all
+  EXPECT_EQ(rows[0]["stage"], "fit");
+  EXPECT_TRUE(rows[0]["ms_per_step"].is_null());
+  const auto& d = rows[1];
+  EXPECT_EQ(d["case_name"], "(shared)");
+  EXPECT_EQ(d["threads"], 2);
+  EXPECT_DOUBLE_EQ(d["ms_per_step"].get<double>(), 10.0);                // 10 s / 1000 steps
+  EXPECT_DOUBLE_EQ(d["element_steps_per_s"].get<double>(), 50000.0);     // 1000 × 500 / 10 s
+  EXPECT_DOUBLE_EQ(d["forces"].get<double>(), 0.5);                      // 4 of the loop's 8 s
+  EXPECT_DOUBLE_EQ(d["integrate"].get<double>(), 0.25);
+  EXPECT_DOUBLE_EQ(d["neighbour"].get<double>(), 0.125);
+  EXPECT_DOUBLE_EQ(d["guards"].get<double>(), 0.0625);
+  EXPECT_DOUBLE_EQ(d["ledger"].get<double>(), 0.03125);
+  EXPECT_DOUBLE_EQ(d["checkpoints"].get<double>(), 0.03125);
+  EXPECT_NEAR(d["other"].get<double>(), 0.0, 1e-15);
+  const auto& i = rows[2];
+  EXPECT_EQ(i["case_name"], "single_open");
+  EXPECT_DOUBLE_EQ(i["ms_per_step"].get<double>(), 15.0);
+  EXPECT_DOUBLE_EQ(i["element_steps_per_s"].get<double>(), 40000.0);
+  EXPECT_DOUBLE_EQ(i["measure"].get<double>(), 0.05);
+  EXPECT_DOUBLE_EQ(i["other"].get<double>(), 0.05);  // 25 − 10 − 10 − 2.5 − 1.25 = 1.25 s of 25
+  const auto& all = rows[3];
+  EXPECT_EQ(all["stage"], "(all)");
+  EXPECT_TRUE(all["run_id"].is_null());
+  EXPECT_EQ(all["steps"], 3000);
+  EXPECT_DOUBLE_EQ(all["wall_time_s"].get<double>(), 40.0);
+  EXPECT_DOUBLE_EQ(all["peak_rss_mib"].get<double>(), 120.0);
+  EXPECT_GE(all["span_s"].get<double>(), 0.0);
+  EXPECT_EQ(all["started_at"], rows[0]["started_at"]);
+  EXPECT_EQ(all["ended_at"], rows[2]["ended_at"]);
 }

@@ -154,6 +154,20 @@ void end_to_end() {
     const std::string rt = row.substr(0, bar), ratio = row.substr(bar + 1, row.size() - bar - 2);
     EXPECT_NE(text.find(rt + " (" + ratio + ")"), std::string::npos) << "report lacks " << rt << " (" << ratio << ")";
   }
+  // Where the time went (pilebed-query costs): a row for every stepping run, with the index's milliseconds a step.
+  const auto costs_at = text.find("## Where the time went");
+  ASSERT_NE(costs_at, std::string::npos) << "report lacks its costs section";
+  const std::string costs = text.substr(costs_at);
+  const auto stepping = query(db, "SELECT run_id || ' | ' || printf('%.2f', 1000.0 * wall_time_s / steps) FROM runs WHERE status = 'ok' AND steps > 0");
+  EXPECT_EQ(stepping.size(), 9u);  // deposit, 2 installs, 3 cures, 3 loads
+  for (const std::string& row : stepping) {
+    const auto bar = row.find(" | ");
+    const std::string id = row.substr(0, bar), ms = row.substr(bar + 3, row.size() - bar - 4);
+    const auto line = costs.find("\n| " + id + " | ");
+    ASSERT_NE(line, std::string::npos) << "costs lack run " << id;
+    EXPECT_NE(costs.substr(line, costs.find('\n', line + 1) - line).find(" | " + ms + " | "), std::string::npos)
+        << "run " << id << ": " << ms << " ms a step";
+  }
   // Figures: PNG and PDF of each, images of a sensible size.
   int pngs = 0;
   for (const auto& e : fs::directory_iterator(r / "figures")) {

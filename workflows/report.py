@@ -7,6 +7,8 @@ the figures come from the checkpoints. Written next to the figures as report.md.
 usage: report.py --runs RUNS/SCALE --index INDEX --out report.md [--query pilebed-query]
 """
 import argparse
+import csv
+import io
 import os
 import sqlite3
 import subprocess
@@ -35,6 +37,38 @@ def fmt(v, digits=0):
     if v is None:
         return "–"
     return f"{v:,.{digits}f}"
+
+
+def costs(w, query, index):
+    """Where the time went, from `pilebed-query costs` (the metrics each stage records of its steps)."""
+    res = subprocess.run([query, "--index", index, "--format", "csv", "costs"], capture_output=True, text=True)
+    if res.returncode != 0:
+        w(f"(`pilebed-query costs` failed: {res.stderr.strip()})\n")
+        return
+    rows = list(csv.DictReader(io.StringIO(res.stdout)))
+    num = lambda r, k: float(r[k]) if r.get(k) not in (None, "") else None  # noqa: E731
+    pct = lambda r, k: "–" if num(r, k) is None else f"{100 * num(r, k):.0f}%"  # noqa: E731
+    w("## Where the time went\n")
+    w("| run | case | stage | threads | steps | wall (s) | ms a step | element-steps/s | forces | integrate | "
+      "neighbour list | the rest | peak memory (MiB) |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    total = None
+    for r in rows:
+        if r["stage"] == "(all)":
+            total = r
+            continue
+        rest = [num(r, k) for k in ("guards", "measure", "ledger", "checkpoints", "other")]
+        rest = "–" if None in rest else f"{100 * sum(rest):.0f}%"
+        w(f"| {r['run_id']} | {r['case_name']} | {r['stage']} | {r['threads'] or '–'} | {fmt(num(r, 'steps'))} | "
+          f"{fmt(num(r, 'wall_time_s'), 1)} | {fmt(num(r, 'ms_per_step'), 2)} | {fmt(num(r, 'element_steps_per_s'))} | "
+          f"{pct(r, 'forces')} | {pct(r, 'integrate')} | {pct(r, 'neighbour')} | {rest} | {fmt(num(r, 'peak_rss_mib'))} |")
+    if total:
+        span = num(total, "span_s")
+        w(f"\nAll runs of this index: {fmt(num(total, 'wall_time_s'), 0)} s of stage wall time summed, "
+          f"{fmt(span, 0)} s ({fmt(span / 60 if span is not None else None, 1)} min) from the first start to the "
+          f"last end (less than the sum where branches ran side by side), peak memory "
+          f"{fmt(num(total, 'peak_rss_mib'))} MiB. Phases are shares of each stage's stepping loop (the rest: "
+          "guards, measurements, ledger rows, checkpoints); element-steps/s counts every thread of the run.\n")
 
 
 def main():
@@ -142,6 +176,7 @@ def main():
     w("\nThe yardstick of a published 2D DEM pile study for a quasi-static run: energy residual within 5%.\n")
 
     if a.query and os.path.exists(a.query):
+        costs(w, a.query, a.index)
         res = subprocess.run([a.query, "--index", a.index, "table2"], capture_output=True, text=True)
         if res.returncode == 0:
             w("## The same table from `pilebed-query table2`\n")
