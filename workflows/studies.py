@@ -71,7 +71,7 @@ def study_table(scene, limits):
     dt_f = [0.05, 0.1, 0.25, 0.5, 1.0]
     size = [0.75, 1.0, 1.5]
     width = [0.75, 1.0, 1.5]
-    skin = scene.get("skin", 0.02)
+    skin = scene.get("skin", 0.01)
     resort = scene.get("numerics", {}).get("resort_every", 50)
     t = {
         # The resolution of any one-bed study: the same case with every step changed by a few parts per
@@ -227,7 +227,7 @@ def metric(index, stage, case, name, build, required=True):
 
 def base_scene(index, case, build):
     """The scene as the base case's load run read it (defaults filled in, from its parameters in the index):
-    {"load": {"rate": 0.3, ...}, "skin": 0.02, ...}."""
+    {"load": {"rate": 0.3, ...}, "skin": 0.01, ...}."""
     sql = ("SELECT p.name, p.value FROM parameters p WHERE p.run_id = (SELECT r.run_id FROM runs r"
            " JOIN cases c ON c.case_id = r.case_id WHERE r.stage = 'load' AND r.status = 'ok'"
            f" AND c.name = '{case}' AND r.run_id NOT IN (SELECT run_id FROM study_runs) ORDER BY r.run_id DESC LIMIT 1)")

@@ -109,9 +109,9 @@ void plan_chamber(Setup& s, const Scene& scene) {
   s.smin = pp.size_min;
   s.smax = pp.size_max;
   s.overfill = pp.size_max;
-  // Gap between placed particles (and above the bed): a little more than the skin, so that a falling
-  // lift has no contact candidates until it lands (the Verlet list then costs nothing during the fall).
-  s.gap = std::max(1.05 * scene.skin, 0.05 * pp.size_min);
+  // Gap between placed particles (and above the bed): deposit.placement_gap, more than the skin, so that a
+  // falling lift has no contact candidates until it lands (the Verlet list then costs nothing during the fall).
+  s.gap = std::max(scene.deposit.placement_gap, 0.05 * pp.size_min);
 }
 
 // The templates at unit size, the mean particle area, the representative element mass of each layer

@@ -136,6 +136,7 @@ const std::vector<Field<DepositSpec>> kDeposit = {
     {"max_mean_speed", &DepositSpec::max_mean_speed},
     {"max_time_per_lift", &DepositSpec::max_time_per_lift},
     {"final_settle_time", &DepositSpec::final_settle_time},
+    {"placement_gap", &DepositSpec::placement_gap},
 };
 const std::vector<Field<PileSpec>> kPile = {
     {"layout", &PileSpec::layout},
@@ -211,7 +212,8 @@ void check_ranges(const std::string& file, const Scene& s) {
     throw InputError(file, "particles.mass_convention", "\"union\" or \"element_sum\"", s.particles.mass_convention);
   for (auto [f, v] : {std::pair{"deposit.dt", s.deposit.dt}, {"deposit.lift_thickness", s.deposit.lift_thickness},
                       {"deposit.max_unbalanced", s.deposit.max_unbalanced}, {"deposit.max_mean_speed", s.deposit.max_mean_speed},
-                      {"deposit.max_time_per_lift", s.deposit.max_time_per_lift}, {"pile.diameter", s.pile.diameter},
+                      {"deposit.max_time_per_lift", s.deposit.max_time_per_lift},
+                      {"deposit.placement_gap", s.deposit.placement_gap}, {"pile.diameter", s.pile.diameter},
                       {"pile.wall_thickness", s.pile.wall_thickness}, {"pile.length", s.pile.length},
                       {"pile.install_depth", s.pile.install_depth}, {"pile.install_speed", s.pile.install_speed},
                       {"pile.dt", s.pile.dt}, {"pile.record_every", s.pile.record_every}, {"cure.time", s.cure.time},

@@ -38,6 +38,10 @@ struct DepositSpec {
   double max_mean_speed = 1e-3;      // ... and mean particle speed below this, m/s
   double max_time_per_lift = 5.0;    // s of simulated time before a lift is declared unsettled (error)
   double final_settle_time = 0.5;    // s, at least, after trimming the surface
+  // Gap between placed particles and above the bed, m: more than the skin, so that a falling lift has no
+  // contact candidates until it lands (0.021: 1.05 × the 0.02 m skin every bed so far was placed with; the
+  // placement, hence the bed, depends on it, and no longer on the skin).
+  double placement_gap = 0.021;
 };
 
 struct PileSpec {
@@ -101,7 +105,9 @@ struct Scene {
   std::string name = "paper";
   std::uint64_t seed = 1;
   double gravity = 9.81;   // m/s²
-  double skin = 0.02;      // m, Verlet skin
+  // m, Verlet skin: measured, not guessed (workflows/validation/bench/skin_paper.txt: on the study scale 0.01 and
+  // 0.005 cost 12–31% less than 0.02 in installation and curing; trajectories identical to the bit)
+  double skin = 0.01;
   nlohmann::json materials = nlohmann::json::object();  // see material_table_from_json (core/model/materials.hpp)
   ChamberSpec chamber;
   ParticleSpec particles;
@@ -122,8 +128,9 @@ bool is_wall_model(const std::string& s);
 inline constexpr const char* kWallModels = "\"capsule\", \"elements\" or \"capsule_tip\"";
 
 // The scene's numerical settings into the world's parameters (every stage, before it steps): the limits
-// of `numerics`, its re-sort cadence and the Verlet skin. The last two change the speed, not the answer
-// beyond round-off (the studies show it).
+// of `numerics`, its re-sort cadence and the Verlet skin. The last two change the speed, not the answer: the
+// bodies' bits are the same (only touching pairs carry force, and the sums skip no touching pair), the
+// ledger's books differ by round-off (contacts retire at other rebuilds).
 void apply_numerics(SimParams& p, const Scene& s);
 
 // Reads a scene file (JSON; unknown keys are errors, so typos do not pass
