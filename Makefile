@@ -87,9 +87,15 @@ run: build
 	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/demo/index.sqlite costs
 	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
 
-# The study scale (≈23,500 clumps): hours on 2 cores; resumable, branches in parallel with -j2.
+# The study scale (≈23,500 clumps): about an hour on 2 cores; resumable. The deposition alone on every core,
+# then the branches side by side on one thread each (PAPER_JOBS: the cores, at most 3; on 2 cores two 0.3 m
+# installs took 39.5 s side by side against 51.8 s one after the other on two threads each, where the
+# serial parts of a step and the memory the cores share keep two threads at 1.13x one:
+# workflows/validation/bench/schedule_paper.txt).
+PAPER_JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 3 ] && n=3; echo $$n)
 paper: build
-	$(MAKE) -f workflows/pipeline.mk SCALE=paper BUILD=$(BUILD)
+	$(MAKE) -f workflows/pipeline.mk -j1 SCALE=paper BUILD=$(BUILD) runs/paper/bed.h5
+	$(MAKE) -f workflows/pipeline.mk -j$(PAPER_JOBS) SCALE=paper BUILD=$(BUILD)
 	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/paper/index.sqlite costs
 
 # An ensemble: N beds of SCALE from the seeds SEED0 .. SEED0 + N − 1 (each seed keys every random number
