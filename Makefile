@@ -87,7 +87,7 @@ run: build
 	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/demo/index.sqlite costs
 	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
 
-# The study scale (≈23,500 clumps): about an hour on 2 cores; resumable. The deposition alone on every core,
+# The study scale (≈23,500 clumps): 68 minutes on 2 cores (workflows/validation/paper_dag/); resumable. The deposition alone on every core,
 # then the branches side by side on one thread each (PAPER_JOBS: the cores, at most 3; on 2 cores two 0.3 m
 # installs took 39.5 s side by side against 51.8 s one after the other on two threads each, where the
 # serial parts of a step and the memory the cores share keep two threads at 1.13x one:
