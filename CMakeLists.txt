@@ -45,7 +45,7 @@ add_custom_target(pilebed_version ALL COMMAND ${PILEBED_VERSION_CMD} BYPRODUCTS 
 
 # core/: layered libraries, each linking only what it needs, so that the linker refuses a call that points
 # the wrong way; cmake/check_layers.cmake refuses an #include that does (at configure time, and as a test).
-#   base     errors, progress, digests (libxxhash), ensemble statistics (Boost.Math)
+#   base     errors, progress, digests (libxxhash), ensemble statistics (Boost.Math), cores shared among stages (OpenMP)
 #   engine   world, step, neighbour list, contact law, ledger (OpenMP; no HDF5, SQLite or JSON)
 #   model    scene, materials, outlines and shape fitting, deposition, pile layouts, plug, stage state
 #   measure  pile forces, the load beneath the tips, the plug
@@ -61,7 +61,7 @@ foreach(layer base engine model measure io phases)
   add_library(pilebed_${layer} STATIC ${src})
   target_include_directories(pilebed_${layer} PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
 endforeach()
-target_link_libraries(pilebed_base PRIVATE PkgConfig::XXHASH Boost::headers)
+target_link_libraries(pilebed_base PRIVATE PkgConfig::XXHASH Boost::headers OpenMP::OpenMP_CXX)
 target_link_libraries(pilebed_engine PUBLIC pilebed_base OpenMP::OpenMP_CXX)
 target_link_libraries(pilebed_model PUBLIC pilebed_engine nlohmann_json::nlohmann_json Eigen3::Eigen)
 target_link_libraries(pilebed_measure PUBLIC pilebed_model)

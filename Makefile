@@ -81,30 +81,29 @@ bench: build
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --threads 1 2 --repeats $(BENCH_REPEATS) --compare-lammps --scalar-too
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --threads 1 2 --repeats $(BENCH_REPEATS) --compare-lammps --scalar-too --clumps
 
-# The demo pipeline: one bed, three cases, report and figures under runs/demo/.
-# One make job, so one stage at a time on every core: its threads wait spinning (OMP_WAIT_POLICY=active), which
-# took 6-31% off a two-thread stage against passive waiting (workflows/validation/bench/schedule_paper.txt).
+# The demo pipeline: one bed, three cases, report and figures under runs/demo/. One make job: each stage
+# alone, on every core (pipeline.mk's THREADS=auto shares the cores among the stages running).
 run: build
-	OMP_WAIT_POLICY=active $(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD)
+	$(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD)
 	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/demo/index.sqlite costs
 	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
 
-# The study scale (≈23,500 clumps): 68 minutes on 2 cores (workflows/validation/paper_dag/); resumable. The
-# deposition alone on every core, its threads waiting spinning (nothing runs beside it), then the branches side
-# by side on one thread each, waiting passively (PAPER_JOBS: the cores, at most 3; on 2 cores two 0.3 m installs
-# took 39.5 s side by side against 51.8 s one after the other on two passive threads each, and two 0.1 s cures
-# 31.8-37.3 s against 33.1-39.5 s on two spinning threads: workflows/validation/bench/schedule_paper.txt).
+# The study scale (≈23,500 clumps): 68 minutes on 2 cores before the cores were shared
+# (workflows/validation/paper_dag/); resumable. PAPER_JOBS make jobs (the cores, at most 3: the DAG has at
+# most three branches at once) share the cores (pipeline.mk's THREADS=auto): the deposition runs alone on
+# every core, the branches side by side on one each (on 2 cores two 0.3 m installs took 39.5 s side by side
+# against 51.8 s one after the other: workflows/validation/bench/schedule_paper.txt), and the branch left
+# last takes the cores the others gave back.
 PAPER_JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 3 ] && n=3; echo $$n)
 paper: build
-	OMP_WAIT_POLICY=active $(MAKE) -f workflows/pipeline.mk -j1 SCALE=paper BUILD=$(BUILD) runs/paper/bed.h5
-	OMP_WAIT_POLICY=passive $(MAKE) -f workflows/pipeline.mk -j$(PAPER_JOBS) SCALE=paper BUILD=$(BUILD)
+	$(MAKE) -f workflows/pipeline.mk -j$(PAPER_JOBS) SCALE=paper BUILD=$(BUILD)
 	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/paper/index.sqlite costs
 
 # An ensemble: N beds of SCALE from the seeds SEED0 .. SEED0 + N − 1 (each seed keys every random number
 # of its bed, so bed k is the same on any machine and thread count; the seed is recorded in the index),
 # the three cases on each, all in one index; then mean, spread and 95% confidence intervals over the
-# beds (workflows/ensemble.py). The deposition gets every core, the branches two make jobs of the
-# cores over two each (never more threads than cores). Re-running continues: finished beds are not redone, a killed stage
+# beds (workflows/ensemble.py). The deposition gets every core, the branches two make jobs that share the
+# cores (pipeline.mk's THREADS=auto: never more threads than cores). Re-running continues: finished beds are not redone, a killed stage
 # resumes from its rolling checkpoint.
 N     ?= 5
 SCALE ?= demo

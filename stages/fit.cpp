@@ -23,6 +23,7 @@
 #include <CLI/CLI.hpp>
 
 #include "core/io/checkpoint.hpp"
+#include "core/base/core_share.hpp"
 #include "core/base/error.hpp"
 #include "core/io/h5.hpp"
 #include "core/io/index.hpp"
@@ -46,6 +47,7 @@ struct Options {
   std::uint64_t generator_seed = OutlineGenSpec{}.seed;
   int restarts = FitOptions{}.restarts;
   int threads = 0;
+  std::string share_cores;         // --share-cores
 };
 
 constexpr int kDefaultGrains = 50;
@@ -204,6 +206,11 @@ void finish_index_row(Index& index, std::int64_t run_id, const Options& cli, con
 int run(const Options& cli) {
   const double t0 = now_seconds();
   if (cli.threads > 0) omp_set_num_threads(cli.threads);
+  // A fit takes its share once, at its start: it lasts seconds, so it never waits for a recount.
+  if (!cli.share_cores.empty()) core_share::join(cli.share_cores, cli.threads);
+  struct LeaveAtEnd {
+    ~LeaveAtEnd() { core_share::leave(); }
+  } leave_at_end;
   // Refuse an unwritable output before any work: no wasted fits, no partial files.
   h5::check_output_path(cli.out);
   std::string logpath = cli.log;
@@ -305,8 +312,10 @@ int main(int argc, char** argv) {
   app.add_option("--record", cli.record, "record this run in a file of its own instead, for pilebed-merge")
       ->excludes(o_index);
   app.add_option("--log", cli.log, "run log (default: <out without .h5>.log)");
-  app.add_option("--threads", cli.threads, "OpenMP threads (results do not depend on it; 0: OpenMP's default)")
+  app.add_option("--threads", cli.threads, "OpenMP threads (results do not depend on it; 0: OpenMP's default); with --share-cores, the most this fit takes")
       ->check(CLI::NonNegativeNumber);
+  app.add_option("--share-cores", cli.share_cores,
+                 "share the machine's cores with the other stages that name this folder (results do not depend on it)");
   app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
   try {
     app.parse(argc, argv);

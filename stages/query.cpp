@@ -60,10 +60,12 @@ WITH m AS (
          max(CASE name WHEN 'time_measure_s' THEN value END) AS measure_s,
          max(CASE name WHEN 'time_ledger_s' THEN value END) AS ledger_s,
          max(CASE name WHEN 'time_checkpoint_s' THEN value END) AS checkpoint_s,
-         max(CASE name WHEN 'peak_rss_mib' THEN value END) AS peak_rss_mib
+         max(CASE name WHEN 'peak_rss_mib' THEN value END) AS peak_rss_mib,
+         max(CASE name WHEN 'mean_threads' THEN value END) AS mean_threads
   FROM metrics GROUP BY run_id),
 s AS (
-  SELECT r.run_id, r.stage, COALESCE(c.name, '(shared)') AS case_name, r.threads, r.steps, r.wall_time_s,
+  SELECT r.run_id, r.stage, COALESCE(c.name, '(shared)') AS case_name, COALESCE(m.mean_threads, r.threads) AS threads,
+         r.steps, r.wall_time_s,
          1000.0 * r.wall_time_s / r.steps AS ms_per_step,
          r.steps * m.elements / r.wall_time_s AS element_steps_per_s,
          m.loop_s, m.forces_s / m.loop_s AS forces, m.integrate_s / m.loop_s AS integrate,

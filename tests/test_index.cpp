@@ -962,7 +962,8 @@ TEST_F(IndexTest, QueryCostsGivesEachRunsPhasesAndTheirSum) {
     const auto fit = ix.begin_run(run_of(Stage::fit, std::nullopt));
     ix.finish_run(fit, RunStatus::ok);
     const auto bed = stepping(Stage::deposit, fit, std::nullopt, 2, 1000, 10.0, 500, {8, 4, 2, 1, 0.5, 0, 0.25, 0.25}, 100);
-    stepping(Stage::install, bed, case_of("single_open"), 1, 2000, 30.0, 600, {25, 10, 10, 2.5, 0, 1.25, 0, 0}, 120);
+    const auto ins = stepping(Stage::install, bed, case_of("single_open"), 1, 2000, 30.0, 600, {25, 10, 10, 2.5, 0, 1.25, 0, 0}, 120);
+    ix.add_metrics(ins, {{"mean_threads", 1.5, "-"}});  // it shared the cores: started on one, its mean is 1.5
     const auto failed = ix.begin_run(run_of(Stage::cure, bed, case_of("single_open")));
     ix.finish_run(failed, RunStatus::failed);  // not a cost of the results: left out
   }
@@ -986,6 +987,7 @@ TEST_F(IndexTest, QueryCostsGivesEachRunsPhasesAndTheirSum) {
   EXPECT_NEAR(d["other"].get<double>(), 0.0, 1e-15);
   const auto& i = rows[2];
   EXPECT_EQ(i["case_name"], "single_open");
+  EXPECT_DOUBLE_EQ(i["threads"].get<double>(), 1.5);  // the mean, not the share it started with
   EXPECT_DOUBLE_EQ(i["ms_per_step"].get<double>(), 15.0);
   EXPECT_DOUBLE_EQ(i["element_steps_per_s"].get<double>(), 40000.0);
   EXPECT_DOUBLE_EQ(i["measure"].get<double>(), 0.05);

@@ -3,6 +3,7 @@
 // figures are real images; a run killed mid-stage and re-made, and a make -j2
 // run, give the same numbers as an uninterrupted -j1 run.
 #include <gtest/gtest.h>
+#include <omp.h>
 #include <sqlite3.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -18,6 +19,8 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "files.hpp"
 
 #ifndef PILEBED_SOURCE_DIR
 #define PILEBED_SOURCE_DIR "."
@@ -207,12 +210,31 @@ void killed_and_remade() {
   EXPECT_EQ(query(runs / "tiny" / "index.sqlite", kCapacities), ref.capacities);
 }
 
+// Two make jobs sharing the cores (THREADS=auto: each stage's thread count is its share of the cores, and
+// changes as stages start and end): the capacities of the one-thread, one-job run, to the bit.
 void parallel_make() {
   const Reference& ref = reference();
   ASSERT_TRUE(ref.ok);
   const fs::path runs = scratch() / "c";
-  ASSERT_EQ(std::system(make_cmd(runs, "-j2").c_str()), 0) << "make -j2 failed; see " << runs << ".log";
+  ASSERT_EQ(std::system(make_cmd(runs, "-j2 THREADS=auto").c_str()), 0) << "make -j2 failed; see " << runs << ".log";
   EXPECT_EQ(query(runs / "tiny" / "index.sqlite", kCapacities), ref.capacities);
+  // The deposition ran alone (its shapes before it, the branches after): every core was its share.
+  const int procs = omp_get_num_procs();
+  const std::string dep = pilebed::testing::slurp((runs / "tiny" / "bed.log").string());
+  EXPECT_NE(dep.find(", " + std::to_string(procs) + (procs == 1 ? " thread" : " threads") + " (1 stage sharing " +
+                     std::to_string(procs) + (procs == 1 ? " core)" : " cores)")),
+            std::string::npos)
+      << dep.substr(0, dep.find('\n'));
+  // Every stepping run recorded its mean thread count, between one and the cores.
+  for (const std::string& row : query(runs / "tiny" / "index.sqlite",
+                                      "SELECT r.stage, m.value FROM runs r LEFT JOIN metrics m ON m.run_id = r.run_id "
+                                      "AND m.name = 'mean_threads' WHERE r.status = 'ok' AND r.steps > 0")) {
+    const double mean = std::stod(row.substr(row.find('|') + 1));
+    EXPECT_GE(mean, 1.0) << row;
+    EXPECT_LE(mean, procs) << row;
+  }
+  // Every member left the pool.
+  EXPECT_TRUE(fs::is_empty(runs / ".cores"));
   // No row lost: as many ok runs as the -j1 run.
   EXPECT_EQ(query(runs / "tiny" / "index.sqlite", "SELECT stage, COUNT(*) FROM runs WHERE status='ok' GROUP BY stage ORDER BY stage"),
             query(scratch() / "a" / "tiny" / "index.sqlite",

@@ -21,13 +21,22 @@ SHELL   := /bin/bash
 SCALE   ?= demo
 BUILD   ?= build
 RUNS    ?= runs
-# Never more threads at work than cores: THREADS=auto (the default) gives each stage the cores over the
-# make jobs (-jN), and a number that would put jobs × threads above the cores is refused before any stage
-# runs (workflows/tools/threads.sh, evaluated in the recipes, where make passes its -j). Passive OpenMP
-# waiting: a waiting thread sleeps instead of spinning on a core another stage needs.
+# Never more threads at work than cores, and no core idle while a stage could use it. THREADS=auto (the
+# default): the stages share the machine's cores through a pool folder (--share-cores $(CORE_POOL)): each
+# takes cores / stages running, recounted every few seconds, so the deposition, alone, runs on every core,
+# two branches side by side take one each, and a branch left alone takes the cores the others gave back
+# (core/base/core_share.hpp). THREADS=N: N threads for every stage, refused before any stage runs when the
+# make jobs × N exceed the cores (workflows/tools/threads.sh, evaluated in the recipes, where make passes
+# its -j). OpenMP's default waiting (a waiting thread spins a few milliseconds, then sleeps): the threads of
+# one stage meet several times a step, and a thread the share has dropped sleeps instead of spinning on a
+# core another stage needs.
 THREADS ?= auto
-THREADS_ARG = $$(workflows/tools/threads.sh $(THREADS))
-export OMP_WAIT_POLICY ?= passive
+CORE_POOL ?= $(RUNS)/.cores
+ifeq ($(THREADS),auto)
+THREADS_OPT := --share-cores $(CORE_POOL)
+else
+THREADS_OPT = --threads $$(workflows/tools/threads.sh $(THREADS))
+endif
 PYTHON  ?= /usr/bin/python3
 CKPT_S  ?= 60
 SEED    ?=
@@ -37,7 +46,7 @@ SCENE   := workflows/scales/$(SCALE).json
 INDEX   ?= $(R)/index.sqlite
 B       := $(BUILD)
 
-COMMON := --scene $(SCENE) --index $(INDEX) --scale $(SCALE) --threads $(THREADS_ARG) --checkpoint-every-s $(CKPT_S) \
+COMMON := --scene $(SCENE) --index $(INDEX) --scale $(SCALE) $(THREADS_OPT) --checkpoint-every-s $(CKPT_S) \
           $(if $(SEED),--set seed=$(SEED))
 
 SAND_CSV := $(RUNS)/outlines/sand.csv
@@ -50,7 +59,7 @@ FIT_DEP :=
 else
 $(error OUTLINES must be sand or generated, not '$(OUTLINES)')
 endif
-FIT_CMD      = $(B)/pilebed-fit $(FIT_IN) --index $(INDEX) --threads $(THREADS_ARG) --out $@
+FIT_CMD      = $(B)/pilebed-fit $(FIT_IN) --index $(INDEX) $(THREADS_OPT) --out $@
 DEPOSIT_CMD  = $(B)/pilebed-deposit --shapes $(R)/shapes.h5 $(COMMON) --out $@ --resume
 INSTALL_CMD  = $(B)/pilebed-install --in $(R)/bed.h5 $(COMMON) --out $@ --resume
 CURE_CMD     = $(B)/pilebed-cure --in $< $(COMMON) --out $@ --resume
@@ -64,9 +73,9 @@ report: $(R)/report.md
 # $(2): the program. When it changes, the stage's rolling checkpoints are stale: removed.
 # The thread count and the checkpoint cadence are left out: results do not depend on them (the same
 # bits on any thread count, resumed or not), so a bed deposited on two threads serves branches run on one.
-UNSTAMPED = $(subst --threads $(THREADS_ARG),,$(subst --checkpoint-every-s $(CKPT_S),,$(1)))
+UNSTAMPED = $(subst $(THREADS_OPT),,$(subst --checkpoint-every-s $(CKPT_S),,$(1)))
 define stamp
-@workflows/tools/threads.sh $(THREADS) >/dev/null
+@$(if $(filter auto,$(THREADS)),true,workflows/tools/threads.sh $(THREADS) >/dev/null)
 @mkdir -p $(@D) $(dir $(INDEX))
 @{ printf '%s\n' '$(call UNSTAMPED,$(1))'; sha256sum $(SCENE) $(2) | cut -c1-64; } > $@.tmp
 @if cmp -s $@.tmp $@; then rm -f $@.tmp; else mv -f $@.tmp $@; rm -f $(@D)/$(basename $(@F)).partial.h5 $(@D)/$(basename $(@F)).*.partial.h5; fi

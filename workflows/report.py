@@ -48,6 +48,11 @@ def costs(w, query, index):
     rows = list(csv.DictReader(io.StringIO(res.stdout)))
     num = lambda r, k: float(r[k]) if r.get(k) not in (None, "") else None  # noqa: E731
     pct = lambda r, k: "–" if num(r, k) is None else f"{100 * num(r, k):.0f}%"  # noqa: E731
+
+    def threads(r):  # a stage that shared the cores reports its mean thread count
+        t = num(r, "threads")
+        return "–" if t is None else f"{t:.0f}" if t == round(t) else f"{t:.2f}"
+
     w("## Where the time went\n")
     w("| run | case | stage | threads | steps | wall (s) | ms a step | element-steps/s | forces | integrate | "
       "neighbour list | the rest | peak memory (MiB) |")
@@ -59,7 +64,7 @@ def costs(w, query, index):
             continue
         rest = [num(r, k) for k in ("guards", "measure", "ledger", "checkpoints", "other")]
         rest = "–" if None in rest else f"{100 * sum(rest):.0f}%"
-        w(f"| {r['run_id']} | {r['case_name']} | {r['stage']} | {r['threads'] or '–'} | {fmt(num(r, 'steps'))} | "
+        w(f"| {r['run_id']} | {r['case_name']} | {r['stage']} | {threads(r)} | {fmt(num(r, 'steps'))} | "
           f"{fmt(num(r, 'wall_time_s'), 1)} | {fmt(num(r, 'ms_per_step'), 2)} | {fmt(num(r, 'element_steps_per_s'))} | "
           f"{pct(r, 'forces')} | {pct(r, 'integrate')} | {pct(r, 'neighbour')} | {rest} | {fmt(num(r, 'peak_rss_mib'))} |")
     if total:
@@ -68,7 +73,8 @@ def costs(w, query, index):
           f"{fmt(span, 0)} s ({fmt(span / 60 if span is not None else None, 1)} min) from the first start to the "
           f"last end (less than the sum where branches ran side by side), peak memory "
           f"{fmt(num(total, 'peak_rss_mib'))} MiB. Phases are shares of each stage's stepping loop (the rest: "
-          "guards, measurements, ledger rows, checkpoints); element-steps/s counts every thread of the run.\n")
+          "guards, measurements, ledger rows, checkpoints); element-steps/s counts every thread of the run; a stage that "
+          "shared the cores gives its mean thread count.\n")
 
 
 def main():

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 
+#include "core/base/core_share.hpp"
 #include "core/base/error.hpp"
 #include "core/engine/engine.hpp"
 #include "core/model/deposit_steps.hpp"
@@ -64,6 +65,7 @@ void settle(World& w, const Setup& s, std::int64_t lift_first_id, LiftReport& lr
   int ok_checks = 0;
   for (;;) {
     advance(w, s.chunk);
+    core_share::poll();  // the cores of stages that ended meanwhile (--share-cores; no bit depends on it)
     check_inside(w, s);
     const SettleMeasure m = measure_settle(w, lift_first_id);
     const double t = static_cast<double>(w.step - s0) * dt;

@@ -10,6 +10,7 @@
 #include <memory>
 
 #include "core/engine/engine.hpp"
+#include "core/base/core_share.hpp"
 #include "core/base/error.hpp"
 #include "core/io/h5.hpp"
 #include "core/base/format.hpp"
@@ -175,6 +176,7 @@ RunResult run_steps(World& w, const RunOptions& opt, StageState& state, const Pr
   Clock::time_point last_ckpt = t0;
   while (w.step < target) {
     step_stretch(w, opt, state, range, ledger_every, res.times);
+    core_share::poll();  // the cores of stages that ended meanwhile (--share-cores; no bit depends on it)
     if ((w.step - start) % ledger_every == 0 || w.step == target) {
       const Clock::time_point tl = Clock::now();
       record_ledger(w, state);

@@ -12,6 +12,7 @@
 #include <iostream>
 
 #include "core/engine/engine.hpp"
+#include "core/base/core_share.hpp"
 #include "core/base/error.hpp"
 #include "core/base/format.hpp"
 #include "core/base/progress.hpp"
@@ -77,7 +78,10 @@ void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input) {
   app.add_option("--case", opt.case_name, "case name for the index (single_open, three_open, three_closed)");
   app.add_option("--scale", opt.scale, "scale label for the index (default: the scene's name)");
   app.add_option("--log", opt.log, "run log (default: <out without .h5>.log)");
-  app.add_option("--threads", opt.threads, "OpenMP threads (results do not depend on it)")->check(CLI::NonNegativeNumber);
+  app.add_option("--threads", opt.threads, "OpenMP threads (results do not depend on it); with --share-cores, the most this stage takes")->check(CLI::NonNegativeNumber);
+  app.add_option("--share-cores", opt.share_cores,
+                 "share the machine's cores with the other stages that name this folder: each takes its share, "
+                 "recounted every few seconds (results do not depend on it)");
   app.add_option("--seed", opt.seed, "random seed (default: the scene's)");
   app.add_flag("--resume", opt.resume, "continue from the rolling checkpoint of an interrupted run");
   app.add_option("--checkpoint-every-s", opt.checkpoint_seconds, "rolling checkpoint interval, wall seconds (0: off)")
@@ -161,6 +165,10 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
   scene_ = opt_.scene_path.empty() ? default_scene(opt_.overrides) : load_scene(opt_.scene_path, opt_.overrides);
   seed_ = opt_.seed.value_or(scene_.seed);
   if (opt_.threads > 0) omp_set_num_threads(opt_.threads);
+  if (!opt_.share_cores.empty())
+    core_share::join(opt_.share_cores, opt_.threads, [this](const std::string& line) {
+      if (log_) log(line);
+    });
   // Check the output folder before any work (no partial outputs, no wasted hours).
   const std::filesystem::path out(opt_.out);
   const std::filesystem::path dir = out.has_parent_path() ? out.parent_path() : std::filesystem::path(".");
@@ -211,7 +219,8 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
     tx.commit();
   }
   log("start: scene " + (opt_.scene_path.empty() ? std::string("(defaults)") : opt_.scene_path) + " (" + scene_.name +
-      ", " + scene_.digest + "), seed " + std::to_string(seed_) + ", threads " + std::to_string(omp_get_max_threads()) +
+      ", " + scene_.digest + "), seed " + std::to_string(seed_) + ", " +
+      (core_share::joined() ? core_share::describe() : "threads " + std::to_string(omp_get_max_threads())) +
       (opt_.in.empty() ? "" : ", input " + opt_.in) + (opt_.resume ? ", resume requested" : ""));
 }
 
@@ -222,6 +231,7 @@ StageRun::~StageRun() {
     } catch (...) {
     }
   }
+  core_share::leave();
 }
 
 Provenance StageRun::provenance() const { return make_provenance(stage_, scene_.digest, input_digest_, seed_); }
@@ -280,6 +290,7 @@ void StageRun::finish(const World& w0, const StageState& state, std::int64_t ste
     m.push_back({"wall_time", wall, "s"});
     if (earlier_wall_ > 0) m.push_back({"wall_time_earlier_attempts", earlier_wall_, "s"});
     m.push_back({"world_elements", static_cast<double>(w.el.size()), "-"});  // every element stepped (element-steps/s)
+    if (core_share::joined()) m.push_back({"mean_threads", core_share::mean_threads(), "-"});  // --share-cores
     m.push_back({"dt", w.params.dt, "s"});
     m.push_back({"dt_limit", w.params.dt_safety * critical_dt(w).dt_crit, "s"});
     index_->add_metrics(run_id_, m);

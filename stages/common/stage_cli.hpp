@@ -29,7 +29,8 @@ struct StageOptions {
   std::string case_name;                // --case: single_open, three_open, three_closed, ...
   std::string scale;                    // --scale label for the index (default: the scene's name)
   std::string log;                      // --log: run log (default: <out>.log)
-  int threads = 0;                      // --threads (0: OpenMP's default)
+  int threads = 0;                      // --threads (0: OpenMP's default); with --share-cores, the most this stage takes
+  std::string share_cores;              // --share-cores: the pool folder of the stages sharing this machine's cores
   std::optional<std::uint64_t> seed;    // --seed (overrides the scene's)
   bool resume = false;                  // --resume from the rolling checkpoint
   double checkpoint_seconds = 300;      // --checkpoint-every-s
