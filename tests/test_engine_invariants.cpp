@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <random>
@@ -93,6 +94,77 @@ TEST(CellGrid, ContactSetEqualsBruteForce) {
       advance(w, 300);
     }
   }
+}
+
+// The neighbour list is built in blocks of elements shared out among the threads, its keys sorted in two
+// halves side by side and its adjacency sorted element by element in parallel: on a bed of many blocks
+// (15,000 elements, 8 blocks, over 8,192 candidates: every parallel path) one and two threads must give the
+// same list in the same order, and the list must be what its definition says, checked by brute force.
+TEST(CellGrid, TheListIsTheSameOnOneAndTwoThreadsAndIsWhatItsDefinitionSays) {
+  World w1 = dense_bed(100, 100, 0.04, 0.05, 2640, kBearing, 1e-5, true, 11);
+  World w2 = dense_bed(100, 100, 0.04, 0.05, 2640, kBearing, 1e-5, true, 11);
+  add_moving_wall(w1, 2.0, 9.9, 1.0, -20.0);  // just above the bed's top (about 8.85 m), reaching it
+  add_moving_wall(w2, 2.0, 9.9, 1.0, -20.0);
+  ASSERT_GT(w1.n_elements(), 2 * 2048u);
+  for (int round = 0; round < 2; ++round) {
+    omp_set_num_threads(1);
+    if (round == 0) {
+      prepare(w1);
+    } else {
+      advance(w1, 400);
+    }
+    omp_set_num_threads(2);
+    if (round == 0) {
+      prepare(w2);
+    } else {
+      advance(w2, 400);
+    }
+    SCOPED_TRACE("round " + std::to_string(round));
+    ASSERT_GT(w1.contacts.size(), 8192u);
+    EXPECT_EQ(w1.ckey, w2.ckey);
+    EXPECT_EQ(w1.corder, w2.corder);
+    EXPECT_EQ(w1.adj_begin, w2.adj_begin);
+    EXPECT_EQ(w1.adj, w2.adj);
+    // Element pairs: every pair of two bodies, not both driven, within r_a + r_b + skin at the positions of
+    // the last rebuild, and no other.
+    const World& w = w1;
+    std::vector<std::uint64_t> want, got(w.ckey.begin(), w.ckey.begin() + static_cast<std::ptrdiff_t>(w.n_cc));
+    for (std::size_t i = 0; i < w.n_elements(); ++i)
+      for (std::size_t j = i + 1; j < w.n_elements(); ++j) {
+        if (w.ebody[i] == w.ebody[j] || (w.el[i].driven && w.el[j].driven)) continue;
+        const double dx = w.xref[j] - w.xref[i], dy = w.yref[j] - w.yref[i];
+        const double cut = w.el[i].r + w.el[j].r + w.params.skin;
+        if (dx * dx + dy * dy < cut * cut)
+          want.push_back(contact_key(std::min(w.eid[i], w.eid[j]), std::max(w.eid[i], w.eid[j])));
+      }
+    std::sort(want.begin(), want.end());
+    std::sort(got.begin(), got.end());
+    EXPECT_EQ(got, want);
+    // Key order: ascending, every contact once.
+    ASSERT_EQ(w.corder.size(), w.contacts.size());
+    for (std::size_t q = 1; q < w.corder.size(); ++q) ASSERT_LT(w.ckey[w.corder[q - 1]], w.ckey[w.corder[q]]) << q;
+    // Adjacency: each element's contacts, partner ids strictly ascending; every side of every contact once.
+    auto partner = [&](std::int32_t ent) -> std::uint64_t {
+      const std::size_t k = static_cast<std::size_t>(ent >> 1);
+      const Contact& c = w.contacts[k];
+      if (ent & 1) return static_cast<std::uint32_t>(w.eid[c.a]);
+      if (k < w.n_cc) return static_cast<std::uint32_t>(w.eid[c.b]);
+      if (k < w.n_cc + w.n_cs) return kSegmentIdBase + static_cast<std::uint32_t>(w.segs[c.b].id);
+      return kPlaneIdBase + static_cast<std::uint32_t>(w.planes[c.b].id);
+    };
+    std::size_t sides = 0;
+    for (std::size_t e = 0; e < w.n_elements(); ++e)
+      for (int q = w.adj_begin[e]; q < w.adj_begin[e + 1]; ++q) {
+        const Contact& c = w.contacts[static_cast<std::size_t>(w.adj[q] >> 1)];
+        ASSERT_EQ((w.adj[q] & 1) ? c.b : c.a, static_cast<std::int32_t>(e));
+        if (q > w.adj_begin[e]) {
+          ASSERT_LT(partner(w.adj[q - 1]), partner(w.adj[q])) << "element " << e;
+        }
+        ++sides;
+      }
+    EXPECT_EQ(sides, 2 * w.n_cc + w.n_cs + w.n_cp);
+  }
+  EXPECT_TRUE(same_bits(state_by_id(w1), state_by_id(w2)));
 }
 
 TEST(Resort, ChangesNoBit) {
@@ -358,8 +430,9 @@ TEST(SimdKernel, VectorAndScalarKernelsGiveIdenticalBits) {
     EXPECT_TRUE(same_bits(s[0], s[1]));
     EXPECT_EQ(std::memcmp(&l[0], &l[1], sizeof(Ledger)), 0);
     EXPECT_EQ(rec[0].size(), rec[1].size());
-    if (rec[0].size() == rec[1].size())
+    if (rec[0].size() == rec[1].size()) {
       EXPECT_EQ(std::memcmp(rec[0].data(), rec[1].data(), rec[0].size() * sizeof(ContactRecord)), 0);
+    }
     EXPECT_TRUE(same_bits(el[0], el[1]));
   }
 }

@@ -5,6 +5,9 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <utility>
+
+#include <omp.h>
 
 #include "core/engine/engine.hpp"
 #include "core/base/error.hpp"
@@ -60,33 +63,54 @@ bool both_driven(const World& w, std::int32_t ea, std::int32_t eb) {
   return w.el[ea].driven && w.el[eb].driven;
 }
 
-// Element–element candidates: for each element, the 3×3 cells; keep partners with a larger slot.
+// Element–element candidates: for each element, the 3×3 cells; keep partners with a larger slot. Blocks of
+// elements are shared out among the threads, each block's pairs kept apart and joined in block order
+// afterwards: the list is that of one thread, in the same order, on any thread count.
 void pair_candidates(const World& w, const std::vector<double>& xs, const std::vector<double>& ys, const Grid& g,
                      std::vector<Contact>& out, std::vector<std::uint64_t>& keys) {
-  const std::size_t n = w.el.size();
+  const std::int64_t n = static_cast<std::int64_t>(w.el.size());
   const double skin = w.params.skin;
-  for (std::size_t i = 0; i < n; ++i) {
-    const int cx = g.cx(xs[i]), cy = g.cy(ys[i]);
-    const ElemHot& ei = w.el[i];
-    for (int yy = std::max(cy - 1, 0); yy <= std::min(cy + 1, g.ny - 1); ++yy)
-      for (int xx = std::max(cx - 1, 0); xx <= std::min(cx + 1, g.nx - 1); ++xx) {
-        const int c = yy * g.nx + xx;
-        for (int t = g.start[c]; t < g.start[c + 1]; ++t) {
-          const std::int32_t j = g.items[t];
-          if (static_cast<std::size_t>(j) <= i) continue;
-          if (w.ebody[i] == w.ebody[j]) continue;  // elements of one clump do not touch
-          if (both_driven(w, static_cast<std::int32_t>(i), j)) continue;
-          const double dx = xs[j] - xs[i], dy = ys[j] - ys[i];
-          const double cut = ei.r + w.el[j].r + skin;
-          if (dx * dx + dy * dy >= cut * cut) continue;
-          Contact k;
-          const std::int32_t ii = static_cast<std::int32_t>(i);
-          // Side a: the smaller stable id, so orientation never depends on slots.
-          if (w.eid[ii] < w.eid[j]) { k.a = ii; k.b = j; } else { k.a = j; k.b = ii; }
-          out.push_back(k);
-          keys.push_back(contact_key(w.eid[k.a], w.eid[k.b]));
+  constexpr std::int64_t kBlock = 2048;
+  const std::int64_t nblocks = (n + kBlock - 1) / kBlock;
+  std::vector<std::vector<Contact>> bout(static_cast<std::size_t>(nblocks));
+  std::vector<std::vector<std::uint64_t>> bkeys(static_cast<std::size_t>(nblocks));
+#pragma omp parallel for schedule(dynamic, 1)
+  for (std::int64_t blk = 0; blk < nblocks; ++blk) {
+    std::vector<Contact>& o = bout[static_cast<std::size_t>(blk)];
+    std::vector<std::uint64_t>& ks = bkeys[static_cast<std::size_t>(blk)];
+    o.reserve(static_cast<std::size_t>(2 * kBlock));
+    ks.reserve(static_cast<std::size_t>(2 * kBlock));
+    for (std::int64_t i = blk * kBlock, ie = std::min(n, i + kBlock); i < ie; ++i) {
+      const int cx = g.cx(xs[i]), cy = g.cy(ys[i]);
+      const ElemHot& ei = w.el[i];
+      for (int yy = std::max(cy - 1, 0); yy <= std::min(cy + 1, g.ny - 1); ++yy)
+        for (int xx = std::max(cx - 1, 0); xx <= std::min(cx + 1, g.nx - 1); ++xx) {
+          const int c = yy * g.nx + xx;
+          for (int t = g.start[c]; t < g.start[c + 1]; ++t) {
+            const std::int32_t j = g.items[t];
+            if (j <= i) continue;
+            if (w.ebody[i] == w.ebody[j]) continue;  // elements of one clump do not touch
+            if (both_driven(w, static_cast<std::int32_t>(i), j)) continue;
+            const double dx = xs[j] - xs[i], dy = ys[j] - ys[i];
+            const double cut = ei.r + w.el[j].r + skin;
+            if (dx * dx + dy * dy >= cut * cut) continue;
+            Contact k;
+            const std::int32_t ii = static_cast<std::int32_t>(i);
+            // Side a: the smaller stable id, so orientation never depends on slots.
+            if (w.eid[ii] < w.eid[j]) { k.a = ii; k.b = j; } else { k.a = j; k.b = ii; }
+            o.push_back(k);
+            ks.push_back(contact_key(w.eid[k.a], w.eid[k.b]));
+          }
         }
-      }
+    }
+  }
+  std::size_t total = out.size();
+  for (const auto& o : bout) total += o.size();
+  out.reserve(total);
+  keys.reserve(total);
+  for (std::size_t b = 0; b < bout.size(); ++b) {
+    out.insert(out.end(), bout[b].begin(), bout[b].end());
+    keys.insert(keys.end(), bkeys[b].begin(), bkeys[b].end());
   }
 }
 
@@ -171,7 +195,8 @@ std::uint32_t partner_gid(const World& w, std::size_t k, int side) {
   return kPlaneIdBase + static_cast<std::uint32_t>(w.planes[c.b].id);
 }
 
-// Per element, its contacts sorted by partner id: the fixed order of the gather.
+// Per element, its contacts sorted by partner id: the fixed order of the gather. The elements' sorts are
+// independent (each writes its own stretch of adj), so they are shared out among the threads.
 void build_adjacency(World& w) {
   const std::size_t n = w.el.size();
   w.adj_begin.assign(n + 1, 0);
@@ -187,9 +212,12 @@ void build_adjacency(World& w) {
     w.adj[fill[w.contacts[k].a]++] = ki << 1;
     if (k < w.n_cc) w.adj[fill[w.contacts[k].b]++] = (ki << 1) | 1;
   }
-  for (std::size_t i = 0; i < n; ++i) {
+  const std::int64_t ne = static_cast<std::int64_t>(n);
+#pragma omp parallel for schedule(static, 1024)
+  for (std::int64_t i = 0; i < ne; ++i) {
     auto* b = w.adj.data() + w.adj_begin[i];
     auto* e = w.adj.data() + w.adj_begin[i + 1];
+    if (e - b < 2) continue;
     std::sort(b, e, [&](std::int32_t u, std::int32_t v) {
       return partner_gid(w, static_cast<std::size_t>(u >> 1), u & 1) <
              partner_gid(w, static_cast<std::size_t>(v >> 1), v & 1);
@@ -197,10 +225,31 @@ void build_adjacency(World& w) {
   }
 }
 
+// The contacts in key order. Keys are unique (a pair is a candidate once), so any correct sort gives the
+// same order: (key, index) pairs sorted in two halves side by side, then merged.
 std::vector<std::int32_t> key_order(const std::vector<std::uint64_t>& keys) {
-  std::vector<std::int32_t> ord(keys.size());
-  std::iota(ord.begin(), ord.end(), 0);
-  std::sort(ord.begin(), ord.end(), [&](std::int32_t a, std::int32_t b) { return keys[a] < keys[b]; });
+  using KeyIndex = std::pair<std::uint64_t, std::int32_t>;
+  const std::size_t m = keys.size();
+  std::vector<KeyIndex> ki(m);
+  for (std::size_t i = 0; i < m; ++i) ki[i] = {keys[i], static_cast<std::int32_t>(i)};
+  const auto by_key = [](const KeyIndex& a, const KeyIndex& b) { return a.first < b.first; };
+  std::vector<std::int32_t> ord(m);
+  if (m < 8192 || omp_get_max_threads() < 2) {
+    std::sort(ki.begin(), ki.end(), by_key);
+    for (std::size_t i = 0; i < m; ++i) ord[i] = ki[i].second;
+    return ord;
+  }
+  const auto mid = ki.begin() + static_cast<std::ptrdiff_t>(m / 2);
+#pragma omp parallel sections num_threads(2)
+  {
+#pragma omp section
+    std::sort(ki.begin(), mid, by_key);
+#pragma omp section
+    std::sort(mid, ki.end(), by_key);
+  }
+  std::vector<KeyIndex> merged(m);
+  std::merge(ki.begin(), mid, mid, ki.end(), merged.begin(), by_key);
+  for (std::size_t i = 0; i < m; ++i) ord[i] = merged[i].second;
   return ord;
 }
 
