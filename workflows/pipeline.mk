@@ -2,9 +2,9 @@
 # cured {open, frozen plug} → loaded → index → report and figures.
 #
 #   make -f workflows/pipeline.mk SCALE=demo            (what `make run` does)
-#   make -f workflows/pipeline.mk SCALE=paper -j2       (the study scale; branches in parallel, but the deposition
-#                                                        then gets one thread: `make paper` deposits on every core
-#                                                        first, then runs the branches side by side)
+#   make -f workflows/pipeline.mk SCALE=paper -j2       (the study scale, what `make paper` runs: the deposition
+#                                                        alone on every core, then the branches side by side,
+#                                                        the stages sharing the cores)
 #   make -f workflows/pipeline.mk SCALE=demo SEED=2     (another bed: runs/demo/seed2/)
 #
 # Grain shapes: OUTLINES=sand (default) fits the 49 real sand outlines of R's `shapes` package, as

@@ -2,7 +2,8 @@
 # OpenMP threads for one stage of a make run, so that jobs × threads never exceeds the cores.
 #   threads.sh auto   cores / make jobs (from MAKEFLAGS: -jN; plain -j counts as unlimited: 1 each)
 #   threads.sh N      N, refused (exit 2, one line on stderr) when the jobs × N exceed the cores
-# pipeline.mk calls it from its recipes, where make exports MAKEFLAGS with the -j of the run.
+# pipeline.mk calls it for THREADS=N from its recipes, where make exports MAKEFLAGS with the -j of the run
+# (THREADS=auto, its default, shares the cores among the running stages instead: --share-cores).
 want=${1:-auto}
 cores=$(nproc 2>/dev/null || echo 1)
 jobs=$(printf '%s\n' " $MAKEFLAGS" | sed -n 's/.* -j\([0-9]*\).*/\1/p' | head -n 1)
