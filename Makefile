@@ -88,8 +88,8 @@ run: build
 	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/demo/index.sqlite costs
 	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
 
-# The study scale (≈23,500 clumps): 68 minutes on 2 cores before the cores were shared
-# (workflows/validation/paper_dag/); resumable. PAPER_JOBS make jobs (the cores, at most 3: the DAG has at
+# The study scale (≈23,500 clumps): 55 minutes on 2 cores (68 before the cores were shared:
+# workflows/validation/paper_dag/); resumable. PAPER_JOBS make jobs (the cores, at most 3: the DAG has at
 # most three branches at once) share the cores (pipeline.mk's THREADS=auto): the deposition runs alone on
 # every core, the branches side by side on one each (on 2 cores two 0.3 m installs took 39.5 s side by side
 # against 51.8 s one after the other: workflows/validation/bench/schedule_paper.txt), and the branch left
