@@ -63,7 +63,7 @@ bool both_driven(const World& w, std::int32_t ea, std::int32_t eb) {
   return w.el[ea].driven && w.el[eb].driven;
 }
 
-// Element–element candidates: for each element, the 3×3 cells; keep partners with a larger slot. Blocks of
+// Element–element candidates: for each element, its cell (partners of a larger slot) and the four cells ahead. Blocks of
 // elements are shared out among the threads, each block's pairs kept apart and joined in block order
 // afterwards: the list is that of one thread, in the same order, on any thread count.
 void pair_candidates(const World& w, const std::vector<double>& xs, const std::vector<double>& ys, const Grid& g,
@@ -83,25 +83,31 @@ void pair_candidates(const World& w, const std::vector<double>& xs, const std::v
     for (std::int64_t i = blk * kBlock, ie = std::min(n, i + kBlock); i < ie; ++i) {
       const int cx = g.cx(xs[i]), cy = g.cy(ys[i]);
       const ElemHot& ei = w.el[i];
-      for (int yy = std::max(cy - 1, 0); yy <= std::min(cy + 1, g.ny - 1); ++yy)
-        for (int xx = std::max(cx - 1, 0); xx <= std::min(cx + 1, g.nx - 1); ++xx) {
-          const int c = yy * g.nx + xx;
-          for (int t = g.start[c]; t < g.start[c + 1]; ++t) {
-            const std::int32_t j = g.items[t];
-            if (j <= i) continue;
-            if (w.ebody[i] == w.ebody[j]) continue;  // elements of one clump do not touch
-            if (both_driven(w, static_cast<std::int32_t>(i), j)) continue;
-            const double dx = xs[j] - xs[i], dy = ys[j] - ys[i];
-            const double cut = ei.r + w.el[j].r + skin;
-            if (dx * dx + dy * dy >= cut * cut) continue;
-            Contact k;
-            const std::int32_t ii = static_cast<std::int32_t>(i);
-            // Side a: the smaller stable id, so orientation never depends on slots.
-            if (w.eid[ii] < w.eid[j]) { k.a = ii; k.b = j; } else { k.a = j; k.b = ii; }
-            o.push_back(k);
-            ks.push_back(contact_key(w.eid[k.a], w.eid[k.b]));
-          }
+      // Half the stencil: the element's own cell (partners after it) and the four cells ahead of it; of
+      // two neighbouring cells, one is ahead of the other, so every pair is met once. The order of the list
+      // changes no bit (the forces are per contact, every sum runs in key or partner-id order).
+      constexpr int kAhead[5][2] = {{0, 0}, {1, 0}, {-1, 1}, {0, 1}, {1, 1}};
+      for (const auto& d : kAhead) {
+        const int xx = cx + d[0], yy = cy + d[1];
+        if (xx < 0 || xx >= g.nx || yy >= g.ny) continue;
+        const int c = yy * g.nx + xx;
+        const bool own = d[0] == 0 && d[1] == 0;
+        for (int t = g.start[c]; t < g.start[c + 1]; ++t) {
+          const std::int32_t j = g.items[t];
+          if (own && j <= i) continue;
+          if (w.ebody[i] == w.ebody[j]) continue;  // elements of one clump do not touch
+          if (both_driven(w, static_cast<std::int32_t>(i), j)) continue;
+          const double dx = xs[j] - xs[i], dy = ys[j] - ys[i];
+          const double cut = ei.r + w.el[j].r + skin;
+          if (dx * dx + dy * dy >= cut * cut) continue;
+          Contact k;
+          const std::int32_t ii = static_cast<std::int32_t>(i);
+          // Side a: the smaller stable id, so orientation never depends on slots.
+          if (w.eid[ii] < w.eid[j]) { k.a = ii; k.b = j; } else { k.a = j; k.b = ii; }
+          o.push_back(k);
+          ks.push_back(contact_key(w.eid[k.a], w.eid[k.b]));
         }
+      }
     }
   }
   std::size_t total = out.size();
