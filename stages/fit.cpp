@@ -242,8 +242,7 @@ int run(const Options& cli) {
     log("start: source " + source +
         (generated ? " (generator seed " + std::to_string(gen.seed) + ")" : " (" + set.source_digest + ")") + ", " +
         std::to_string(set.outlines.size()) + " grains, fit seed " + std::to_string(fopt.seed) + ", restarts " +
-        std::to_string(fopt.restarts) + ", " +
-        (core_share::joined() ? core_share::describe() : "threads " + std::to_string(threads)));
+        std::to_string(fopt.restarts) + ", " + core_share::describe());
     const double t_fit = now_seconds();
     set.fits = fit_parallel(set.outlines, fopt);
     const double fit_s = now_seconds() - t_fit;

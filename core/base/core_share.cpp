@@ -12,6 +12,7 @@
 #include <cstring>
 #include <filesystem>
 #include <mutex>
+#include <vector>
 
 #include "core/base/error.hpp"
 
@@ -69,11 +70,7 @@ Share count_share(const std::string& dir, const std::string& self_name, int core
   std::error_code ec;
   for (const fs::directory_entry& e : fs::directory_iterator(dir, ec)) {
     const std::string n = e.path().filename().string();
-    if (!member_name(n)) continue;
-    if (n == self_name) {
-      live.push_back(n);
-      continue;
-    }
+    if (!member_name(n) || n == self_name) continue;
     const int fd = ::open(e.path().c_str(), O_RDONLY | O_CLOEXEC);
     if (fd < 0) continue;  // gone meanwhile
     if (::flock(fd, LOCK_EX | LOCK_NB) == 0) {
@@ -84,7 +81,7 @@ Share count_share(const std::string& dir, const std::string& self_name, int core
     }
     ::close(fd);
   }
-  if (std::find(live.begin(), live.end(), self_name) == live.end()) live.push_back(self_name);
+  live.push_back(self_name);
   std::sort(live.begin(), live.end());  // oldest first: the names begin with the start time
   const int k = static_cast<int>(live.size());
   const int rank = static_cast<int>(std::find(live.begin(), live.end(), self_name) - live.begin());
@@ -131,7 +128,6 @@ void join(const std::string& dir, int max_threads, std::function<void(const std:
   m.thread_seconds = 0;
   m.share = Share{};
   m.share.threads = 0;  // so that the first recount applies its count (unlogged: the stage's start line says it)
-  m.log = {};
   recount_locked(m, now);
   m.log = std::move(log);
 }
@@ -172,7 +168,7 @@ double mean_threads() {
 std::string describe() {
   Membership& m = self();
   std::lock_guard<std::mutex> g(m.mu);
-  return m.on ? describe_share(m.share) : std::string();
+  return m.on ? describe_share(m.share) : "threads " + std::to_string(omp_get_max_threads());
 }
 
 }  // namespace pilebed::core_share

@@ -12,10 +12,8 @@
 // Results never depend on it: the engine gives the same bits on any thread count, so changing the count
 // between two stretches of steps changes no result (tests: the tiny workflow on make -j2 gives the capacities
 // of make -j1).
-#include <cstdint>
 #include <functional>
 #include <string>
-#include <vector>
 
 namespace pilebed::core_share {
 
@@ -48,7 +46,7 @@ void poll();
 inline constexpr double kRecountSeconds = 2.0;
 // The thread count over the time since join, time-weighted (OpenMP's count when not joined).
 double mean_threads();
-// "2 threads (1 stage sharing 2 cores)", or "" when not joined: for a stage's log.
+// "2 threads (1 stage sharing 2 cores)", or "threads 2" when not joined: for a stage's start line.
 std::string describe();
 
 }  // namespace pilebed::core_share

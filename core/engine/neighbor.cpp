@@ -239,23 +239,21 @@ std::vector<std::int32_t> key_order(const std::vector<std::uint64_t>& keys) {
   std::vector<KeyIndex> ki(m);
   for (std::size_t i = 0; i < m; ++i) ki[i] = {keys[i], static_cast<std::int32_t>(i)};
   const auto by_key = [](const KeyIndex& a, const KeyIndex& b) { return a.first < b.first; };
-  std::vector<std::int32_t> ord(m);
   if (m < 8192 || omp_get_max_threads() < 2) {
     std::sort(ki.begin(), ki.end(), by_key);
-    for (std::size_t i = 0; i < m; ++i) ord[i] = ki[i].second;
-    return ord;
-  }
-  const auto mid = ki.begin() + static_cast<std::ptrdiff_t>(m / 2);
+  } else {
+    const auto mid = ki.begin() + static_cast<std::ptrdiff_t>(m / 2);
 #pragma omp parallel sections num_threads(2)
-  {
+    {
 #pragma omp section
-    std::sort(ki.begin(), mid, by_key);
+      std::sort(ki.begin(), mid, by_key);
 #pragma omp section
-    std::sort(mid, ki.end(), by_key);
+      std::sort(mid, ki.end(), by_key);
+    }
+    std::inplace_merge(ki.begin(), mid, ki.end(), by_key);
   }
-  std::vector<KeyIndex> merged(m);
-  std::merge(ki.begin(), mid, mid, ki.end(), merged.begin(), by_key);
-  for (std::size_t i = 0; i < m; ++i) ord[i] = merged[i].second;
+  std::vector<std::int32_t> ord(m);
+  for (std::size_t i = 0; i < m; ++i) ord[i] = ki[i].second;
   return ord;
 }
 

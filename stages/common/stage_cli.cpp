@@ -219,8 +219,7 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
     tx.commit();
   }
   log("start: scene " + (opt_.scene_path.empty() ? std::string("(defaults)") : opt_.scene_path) + " (" + scene_.name +
-      ", " + scene_.digest + "), seed " + std::to_string(seed_) + ", " +
-      (core_share::joined() ? core_share::describe() : "threads " + std::to_string(omp_get_max_threads())) +
+      ", " + scene_.digest + "), seed " + std::to_string(seed_) + ", " + core_share::describe() +
       (opt_.in.empty() ? "" : ", input " + opt_.in) + (opt_.resume ? ", resume requested" : ""));
 }
 
