@@ -96,8 +96,8 @@ TEST(CellGrid, ContactSetEqualsBruteForce) {
   }
 }
 
-// The neighbour list is built in blocks of elements shared out among the threads, its keys sorted in two
-// halves side by side and its adjacency sorted element by element in parallel: on a bed of many blocks
+// The neighbour list is built in blocks of elements shared out among the threads and its keys sorted in two
+// halves side by side: on a bed of many blocks
 // (15,000 elements, 8 blocks, over 8,192 candidates: every parallel path) one and two threads must give the
 // same list in the same order, and the list must be what its definition says, checked by brute force.
 TEST(CellGrid, TheListIsTheSameOnOneAndTwoThreadsAndIsWhatItsDefinitionSays) {
@@ -123,8 +123,6 @@ TEST(CellGrid, TheListIsTheSameOnOneAndTwoThreadsAndIsWhatItsDefinitionSays) {
     ASSERT_GT(w1.contacts.size(), 8192u);
     EXPECT_EQ(w1.ckey, w2.ckey);
     EXPECT_EQ(w1.corder, w2.corder);
-    EXPECT_EQ(w1.adj_begin, w2.adj_begin);
-    EXPECT_EQ(w1.adj, w2.adj);
     // Element pairs: every pair of two bodies, not both driven, within r_a + r_b + skin at the positions of
     // the last rebuild, and no other.
     const World& w = w1;
@@ -143,28 +141,95 @@ TEST(CellGrid, TheListIsTheSameOnOneAndTwoThreadsAndIsWhatItsDefinitionSays) {
     // Key order: ascending, every contact once.
     ASSERT_EQ(w.corder.size(), w.contacts.size());
     for (std::size_t q = 1; q < w.corder.size(); ++q) ASSERT_LT(w.ckey[w.corder[q - 1]], w.ckey[w.corder[q]]) << q;
-    // Adjacency: each element's contacts, partner ids strictly ascending; every side of every contact once.
-    auto partner = [&](std::int32_t ent) -> std::uint64_t {
-      const std::size_t k = static_cast<std::size_t>(ent >> 1);
-      const Contact& c = w.contacts[k];
-      if (ent & 1) return static_cast<std::uint32_t>(w.eid[c.a]);
-      if (k < w.n_cc) return static_cast<std::uint32_t>(w.eid[c.b]);
-      if (k < w.n_cc + w.n_cs) return kSegmentIdBase + static_cast<std::uint32_t>(w.segs[c.b].id);
-      return kPlaneIdBase + static_cast<std::uint32_t>(w.planes[c.b].id);
-    };
-    std::size_t sides = 0;
-    for (std::size_t e = 0; e < w.n_elements(); ++e)
-      for (int q = w.adj_begin[e]; q < w.adj_begin[e + 1]; ++q) {
-        const Contact& c = w.contacts[static_cast<std::size_t>(w.adj[q] >> 1)];
-        ASSERT_EQ((w.adj[q] & 1) ? c.b : c.a, static_cast<std::int32_t>(e));
-        if (q > w.adj_begin[e]) {
-          ASSERT_LT(partner(w.adj[q - 1]), partner(w.adj[q])) << "element " << e;
-        }
-        ++sides;
-      }
-    EXPECT_EQ(sides, 2 * w.n_cc + w.n_cs + w.n_cp);
+    // Each range of the list in key order (the order the force pass adds into the element sums), every key
+    // that of its two sides' ids.
+    const std::size_t lo[3] = {0, w.n_cc, w.n_cc + w.n_cs}, hi[3] = {w.n_cc, w.n_cc + w.n_cs, w.contacts.size()};
+    for (int r = 0; r < 3; ++r)
+      for (std::size_t k = lo[r] + 1; k < hi[r]; ++k) ASSERT_LT(w.ckey[k - 1], w.ckey[k]) << "range " << r << " at " << k;
+    for (std::size_t k = 0; k < w.n_cc; ++k)
+      ASSERT_EQ(w.ckey[k], contact_key(w.eid[w.contacts[k].a], w.eid[w.contacts[k].b])) << k;
   }
   EXPECT_TRUE(same_bits(state_by_id(w1), state_by_id(w2)));
+}
+
+// The force pass adds each contact into its elements' sums as it walks the list in key order, two threads
+// each taking a run of it and putting aside what they add to an element the other's run met first. A second
+// method, the gather this replaced: every element's contacts sorted by partner id and summed from the stored
+// contact forces, then the elements in local order with their moments. On one and two threads, the body
+// forces must be those bits, and the two-thread pass must have put contributions aside (else its path went
+// untested). The scene: 12,000 discs on a triangular lattice, each pressed into its six neighbours (a sum of
+// two terms is the same in either order: it takes three to tell orders apart), over a floor and between
+// side walls (plane contacts), a pile wall driven into them (segment contacts).
+TEST(ElementSums, AreEachElementsContactsInPartnerIdOrderOnAnyThreadCount) {
+  for (int threads : {1, 2}) {
+    SCOPED_TRACE("threads " + std::to_string(threads));
+    omp_set_num_threads(threads);
+    World w = one_material(kBearing, 1e-5);
+    std::mt19937_64 rng(5);
+    std::uniform_real_distribution<double> ur(0.051, 0.054), jit(-0.002, 0.002);
+    const int nx = 120, ny = 100;
+    const double s = 0.1;
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i)
+        add_disc(w, (i + 0.5 + 0.5 * (j & 1)) * s + jit(rng), 0.0535 + j * s * std::sqrt(3.0) / 2 + jit(rng), ur(rng), 2640);
+    w.add_plane({0, 0, 0, 0, 1, 0});
+    w.add_plane({0, 0, 0, 1, 0, 0});
+    w.add_plane({0, (nx + 0.5) * s + 0.005, 0, -1, 0, 0});
+    const double top = 0.0535 + (ny - 1) * s * std::sqrt(3.0) / 2 + 0.056;  // above the top row's discs
+    // The wall's capsule (half thickness 11 mm) 1 mm above them, 5 mm into them at the end.
+    add_moving_wall(w, 6.0, top + 0.012 + 1.0, 1.0, -2.0);
+    advance(w, 300);
+    ASSERT_GT(w.n_cs, 0u);
+    ASSERT_GT(w.n_cp, 0u);
+    if (threads == 2) {
+      ASSERT_EQ(w.scatter.chunks, 2);
+      EXPECT_GT(std::count_if(w.scatter.spill.begin(), w.scatter.spill.end(), [](std::uint8_t s) { return s != 0; }), 0);
+    }
+    struct Entry {
+      std::uint32_t partner;
+      double fx, fy, t;
+    };
+    std::vector<std::vector<Entry>> by_elem(w.n_elements());
+    for (std::size_t k = 0; k < w.contacts.size(); ++k) {
+      const Contact& c = w.contacts[k];
+      const ContactForce& f = w.cforce[k];
+      const std::uint32_t pb = k < w.n_cc ? static_cast<std::uint32_t>(w.eid[c.b])
+                               : k < w.n_cc + w.n_cs ? kSegmentIdBase + static_cast<std::uint32_t>(w.segs[c.b].id)
+                                                     : kPlaneIdBase + static_cast<std::uint32_t>(w.planes[c.b].id);
+      by_elem[c.a].push_back({pb, f.fx, f.fy, f.ta});
+      if (k < w.n_cc) by_elem[c.b].push_back({static_cast<std::uint32_t>(w.eid[c.a]), -f.fx, -f.fy, f.tb});
+    }
+    int dynamic = 0, mismatched = 0;
+    for (std::size_t b = 0; b < w.n_bodies(); ++b) {
+      if (w.bkind[b] != BodyKind::Dynamic) continue;
+      ++dynamic;
+      double fx = 0, fy = 0, tq = 0;
+      for (int e = w.belem0[b]; e < w.belem0[b] + w.belemn[b]; ++e) {
+        std::vector<Entry>& v = by_elem[e];
+        std::sort(v.begin(), v.end(), [](const Entry& p, const Entry& q) { return p.partner < q.partner; });
+        double ex = 0, ey = 0, et = 0;
+        for (const Entry& x : v) { ex += x.fx; ey += x.fy; et += x.t; }
+        const double rx = w.el[e].x - w.bx[b], ry = w.el[e].y - w.by[b];
+        fx += ex;
+        fy += ey;
+        tq += et + (rx * ey - ry * ex);
+      }
+      const double want[3] = {fx, fy, tq}, got[3] = {w.bfx[b], w.bfy[b], w.btq[b]};
+      mismatched += std::memcmp(want, got, sizeof want) != 0;
+    }
+    EXPECT_EQ(dynamic, nx * ny);
+    EXPECT_EQ(mismatched, 0) << "of " << dynamic << " dynamic bodies";
+    // The scene tells orders apart: each element's contacts summed the other way round differ in many.
+    int differ_reversed = 0;
+    for (const std::vector<Entry>& v : by_elem) {
+      double fwd = 0, rev = 0;
+      for (const Entry& x : v) fwd += x.fx;
+      for (auto it = v.rbegin(); it != v.rend(); ++it) rev += it->fx;
+      differ_reversed += fwd != rev;
+    }
+    EXPECT_GT(differ_reversed, nx * ny / 10);
+  }
+  omp_set_num_threads(2);
 }
 
 TEST(Resort, ChangesNoBit) {

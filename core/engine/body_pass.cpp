@@ -1,7 +1,5 @@
 #include "core/engine/body_pass.hpp"
 
-#include <bit>
-
 #include "core/engine/avx2.hpp"
 #include "core/engine/pair_forces.hpp"
 
@@ -28,8 +26,10 @@ inline void finish_dynamic(const BodyPass& P, std::int64_t b, double fx, double 
   P.om[b] = om;
 }
 
-// A body that is not dynamic gathers nothing; fused, it drifts (kinematic) or stays (fixed).
+// A body that is not dynamic gathers nothing (its elements' sums are cleared); fused, it drifts
+// (kinematic) or stays (fixed).
 inline void finish_driven(const BodyPass& P, std::int64_t b, bool fuse, DriftBounds& out) {
+  for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) P.S[k] = ElemForce{};
   if (!fuse) return;
   out.dmax2 = std::max(out.dmax2, kick_drift_body(P, b));
   out.vk = std::max(out.vk, kinematic_speed(P, b));
@@ -56,20 +56,8 @@ DriftBounds gather_kick_scalar(const BodyPass& P, std::int64_t b0, std::int64_t 
     double fx = 0, fy = 0, tq = 0;
     const double bx = P.x[b], by = P.y[b];
     for (int k = P.e0[b], ke = P.e0[b] + P.en[b]; k < ke; ++k) {
-      double ex = 0, ey = 0, et = 0;
-      for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
-        const std::int32_t ent = P.adj[q];
-        const ContactForce& f = P.F[ent >> 1];
-        // Side b receives −F and its own torque. The side is random, so no branch: the sign bit is
-        // flipped by an exclusive or (negation exactly, the same bits as −x) and the torque picked by a
-        // mask (a conditional here compiled to a jump on the random side).
-        const std::uint64_t side_b = static_cast<std::uint64_t>(ent & 1);
-        const std::uint64_t flip = side_b << 63, pick_b = 0 - side_b;
-        ex += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fx) ^ flip);
-        ey += std::bit_cast<double>(std::bit_cast<std::uint64_t>(f.fy) ^ flip);
-        et += std::bit_cast<double>((std::bit_cast<std::uint64_t>(f.ta) & ~pick_b) |
-                                    (std::bit_cast<std::uint64_t>(f.tb) & pick_b));
-      }
+      const double ex = P.S[k].fx, ey = P.S[k].fy, et = P.S[k].t;
+      P.S[k] = ElemForce{};
       const double rx = P.el[k].x - bx, ry = P.el[k].y - by;
       fx += ex;
       fy += ey;
@@ -86,19 +74,10 @@ namespace {
 
 using avx2::transpose4;
 
-// One element's contacts, summed in its partner-id order: lanes force x, force y, torque (the fourth lane
-// is not used). A contact's record (fx, fy, ta, tb) is one 32-byte load; side b takes (−fx, −fy, tb), picked
-// by a select on the side bit, so every lane adds what the scalar sum adds, in its order.
+// One element's sum (lanes force x, force y, torque; the fourth means nothing), read and cleared.
 PILEBED_AVX2 inline __m256d element_sum(const BodyPass& P, int k) {
-  const __m256d flip_xy = _mm256_set_pd(0.0, 0.0, -0.0, -0.0);
-  __m256d acc = _mm256_setzero_pd();
-  for (int q = P.adj_begin[k], qe = P.adj_begin[k + 1]; q < qe; ++q) {
-    const std::int32_t ent = P.adj[q];
-    const __m256d f = _mm256_loadu_pd(&P.F[ent >> 1].fx);
-    const __m256d side_b = _mm256_castsi256_pd(_mm256_set1_epi64x(-static_cast<long long>(ent & 1)));
-    const __m256d fb = _mm256_xor_pd(_mm256_permute_pd(f, 0b0110), flip_xy);  // −fx, −fy, tb, ta
-    acc = _mm256_add_pd(acc, _mm256_blendv_pd(f, fb, side_b));
-  }
+  const __m256d acc = _mm256_load_pd(&P.S[k].fx);
+  _mm256_store_pd(&P.S[k].fx, _mm256_setzero_pd());
   return acc;
 }
 

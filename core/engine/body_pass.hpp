@@ -1,12 +1,12 @@
 #pragma once
 // Private to the engine (engine.cpp, body_pass.cpp): the per-body passes of a step — the gather of the
-// contact forces, the kicks and the drift, and the element world state that follows a body.
+// element sums the force pass left (World::esum) into body forces, the kicks and the drift, and the element
+// world state that follows a body.
 //
 // Two versions give the same bits, as the two force kernels do (pair_forces.hpp): the scalar one and one
-// that uses AVX2 where the CPU has it (chosen with the force kernel: set_vector_kernel). The vector one sums
-// an element's contacts with one four-lane add per contact (force x, force y, torque: the same additions in
-// the same order as the scalar sums), and kicks, drifts and rotates four dynamic bodies at once (the scalar
-// operations lane by lane, no fused multiply-add). Test: SimdKernel.*.
+// that uses AVX2 where the CPU has it (chosen with the force kernel: set_vector_kernel). The vector one
+// reads an element's sum as one four-lane load, and kicks, drifts and rotates four dynamic bodies at once
+// (the scalar operations lane by lane, no fused multiply-add). Test: SimdKernel.*.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -51,16 +51,16 @@ struct BodyPass {
   double *x, *y, *th, *c, *s, *vx, *vy, *om, *fx, *fy, *tq;
   const double *im, *iI, *el_offset_x, *el_offset_y, *xref, *yref;
   const BodyKind* kind;
-  const std::int32_t *e0, *en, *adj_begin, *adj;
+  const std::int32_t *e0, *en;
   ElemHot* el;
-  const ContactForce* F;
+  ElemForce* S;  // the element sums of the force pass: read by the gather and cleared
   double dt, h, gx, gy;
   explicit BodyPass(World& w)
       : x(w.bx.data()), y(w.by.data()), th(w.bth.data()), c(w.bc.data()), s(w.bs.data()), vx(w.bvx.data()),
         vy(w.bvy.data()), om(w.bw.data()), fx(w.bfx.data()), fy(w.bfy.data()), tq(w.btq.data()),
         im(w.binvm.data()), iI(w.binvI.data()), el_offset_x(w.el_offset_x.data()), el_offset_y(w.el_offset_y.data()),
         xref(w.xref.data()), yref(w.yref.data()), kind(w.bkind.data()), e0(w.belem0.data()), en(w.belemn.data()),
-        adj_begin(w.adj_begin.data()), adj(w.adj.data()), el(w.el.data()), F(w.cforce.data()), dt(w.params.dt),
+        el(w.el.data()), S(w.esum.data()), dt(w.params.dt),
         h(0.5 * w.params.dt), gx(w.params.gx), gy(w.params.gy) {}
 };
 
@@ -128,9 +128,9 @@ struct DriftBounds {
   double dmax2 = 0, vk = 0;
 };
 
-// Bodies [b0, b1): each dynamic body's elements in local order, each element's contacts in partner-id
-// order (the order of every floating-point sum fixed by stable ids alone), the sums stored as the body's
-// force and torque; with `kick` the second half-kick; with `fuse` the next step's first half-kick and drift
+// Bodies [b0, b1): each dynamic body's elements in local order, each element's sum (its contacts in
+// partner-id order: the force pass adds them in key order) and its moment about the centroid, the totals
+// stored as the body's force and torque, every element sum cleared for the next pass; with `kick` the second half-kick; with `fuse` the next step's first half-kick and drift
 // (the same operations in the same order as kick_drift_body: fusing changes no bit). The bounds are those
 // of the drift (zero unless fused).
 DriftBounds gather_kick_scalar(const BodyPass& P, std::int64_t b0, std::int64_t b1, bool kick, bool fuse);

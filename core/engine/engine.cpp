@@ -5,6 +5,9 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <utility>
+
+#include <omp.h>
 
 #include "core/engine/body_pass.hpp"
 #include "core/engine/contact_law.hpp"
@@ -71,20 +74,54 @@ void begin_step(World& w) {
   after_drift(w, d.dmax2, d.vk);
 }
 
-// Element–element contacts (pair_forces.cpp), in blocks of contacts shared out among the threads: the
-// vector kernel where the CPU has it, the scalar one otherwise, the same bits either way. Returns 1 if one
-// exceeded the overlap limit.
-int element_pair_forces(World& w, double dt_hist) {
-  constexpr std::int64_t kBlock = 512;
+// The split of the element–element contacts into `chunks` runs of the list (multiples of four contacts,
+// so that only the last chunk's tail takes the scalar kernel), and which contributions each chunk puts
+// aside: those to an element an earlier chunk meets (ScatterPlan). Made again only when the list or the
+// chunk count changes.
+void plan_scatter(World& w, int chunks) {
+  ScatterPlan& P = w.scatter;
+  if (P.list_serial == w.list_serial && P.chunks == chunks) return;
   const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
-  const std::int64_t nblocks = (ncc + kBlock - 1) / kBlock;
+  P.list_serial = w.list_serial;
+  P.chunks = chunks;
+  P.begin.assign(static_cast<std::size_t>(chunks) + 1, ncc);
+  for (int c = 0; c < chunks; ++c) P.begin[c] = (ncc * c / chunks) & ~std::int64_t{3};
+  P.spill.assign(static_cast<std::size_t>(ncc) + 4, 0);
+  P.aside.resize(static_cast<std::size_t>(chunks));
+  if (chunks < 2) return;
+  std::vector<std::int32_t> first(w.el.size(), -1);
+  for (int c = 0; c < chunks; ++c)
+    for (std::int64_t k = P.begin[c]; k < P.begin[c + 1]; ++k) {
+      const Contact& ct = w.contacts[static_cast<std::size_t>(k)];
+      std::uint8_t& sp = P.spill[static_cast<std::size_t>(k)];
+      for (const auto& [e, bit] : {std::pair{ct.a, 1}, std::pair{ct.b, 2}}) {
+        std::int32_t& f = first[static_cast<std::size_t>(e)];
+        if (f < 0) f = c;
+        else if (f < c) sp |= static_cast<std::uint8_t>(bit);
+      }
+    }
+}
+
+// Element–element contacts (pair_forces.cpp), one run of the list per thread: the vector kernel where the
+// CPU has it, the scalar one otherwise, the same bits either way. Each element's sum gets its contributions
+// in key order: its own chunk's as they come, then the later chunks' put aside, chunk by chunk — on one
+// thread or two, the order of the whole list walked once. Returns 1 if one exceeded the overlap limit.
+int element_pair_forces(World& w, double dt_hist) {
+  const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
+  constexpr std::int64_t kMinChunk = 2048;  // below this, a thread's share costs less than waking it
+  const int chunks = static_cast<int>(std::clamp<std::int64_t>(ncc / kMinChunk, 1, std::max(1, omp_get_max_threads())));
+  plan_scatter(w, chunks);
+  ScatterPlan& P = w.scatter;
   const bool vec = vector_kernel_enabled();
   int bad = 0;
-#pragma omp parallel for schedule(static) reduction(| : bad)
-  for (std::int64_t blk = 0; blk < nblocks; ++blk) {
-    const std::int64_t k0 = blk * kBlock, k1 = std::min(ncc, k0 + kBlock);
-    bad |= vec ? pair_forces_avx2(w, dt_hist, k0, k1) : pair_forces_scalar(w, dt_hist, k0, k1);
+#pragma omp parallel for schedule(static, 1) reduction(| : bad) if (chunks > 1)
+  for (int c = 0; c < chunks; ++c) {
+    std::vector<SpillEntry>* aside = &P.aside[static_cast<std::size_t>(c)];
+    aside->clear();
+    const std::int64_t k0 = P.begin[c], k1 = P.begin[c + 1];
+    bad |= vec ? pair_forces_avx2(w, dt_hist, k0, k1, aside) : pair_forces_scalar(w, dt_hist, k0, k1, aside);
   }
+  for (int c = 1; c < chunks; ++c) add_aside(w, P.aside[static_cast<std::size_t>(c)]);
   return bad;
 }
 
@@ -129,6 +166,15 @@ int element_segment_forces(World& w, double dt_hist) {
     c.w_bnd += (F[q].fx * vbx + F[q].fy * vby) * dt_hist;
     bad |= delta > ratio * ea.r;
   }
+  // Into the elements' sums in key order, after every element–element contact (a wall's id comes after every
+  // element's); a contact apart adds its zero.
+  ElemForce* Sum = w.esum.data();
+  for (std::int64_t q = ncc; q < ncc + ncs; ++q) {
+    ElemForce& s = Sum[C[q].a];
+    s.fx += F[q].fx;
+    s.fy += F[q].fy;
+    s.t += F[q].ta;
+  }
   return bad;
 }
 
@@ -144,7 +190,9 @@ int element_plane_forces(World& w, double dt_hist) {
   const ContactParams* PT = w.pair_table.data();
   const int nm = w.n_mat;
   const Plane* PL = w.planes.data();
+  ElemForce* Sum = w.esum.data();
   int bad = 0;
+  // In key order, after the walls (a plane's id comes after every wall's), each into its element's sum.
   for (std::int64_t q = ncc + ncs; q < ncc + ncs + ncp; ++q) {
     Contact& c = C[q];
     const ElemHot& ea = E[c.a];
@@ -162,13 +210,17 @@ int element_plane_forces(World& w, double dt_hist) {
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     bad |= delta > ratio * ea.r;
+    ElemForce& s = Sum[c.a];
+    s.fx += F[q].fx;
+    s.fy += F[q].fy;
+    s.t += F[q].ta;
   }
   return bad;
 }
 
 // Contact forces: every contact on its own, so threads never share a write; one parallel loop per kind
-// of contact (their ranges of the list are disjoint). Returns true if some contact exceeded the overlap
-// limit.
+// of contact (their ranges of the list are disjoint), each adding into the element sums, in that order.
+// Returns true if some contact exceeded the overlap limit.
 bool compute_forces(World& w, double dt_hist) {
   int bad = element_pair_forces(w, dt_hist);
   bad |= element_segment_forces(w, dt_hist);
@@ -269,8 +321,9 @@ void prepare(World& w) {
   if (!w.forces_valid) {
     w.sync_elements();
     // An evaluation at fixed state: forces for the first half-kick, no history advance.
-    if (compute_forces(w, 0.0)) report_overlap(w);
-    gather_kick(w, false, false);
+    const bool bad = compute_forces(w, 0.0);
+    gather_kick(w, false, false);  // also clears the element sums, whatever follows
+    if (bad) report_overlap(w);
     w.forces_valid = true;
   }
   if (!w.ledger_set) reset_ledger(w);

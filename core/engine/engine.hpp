@@ -4,8 +4,9 @@
 //   kick_drift   v += ½dt·a, x += dt·v   (dynamic); x += dt·v (kinematic)
 //   sync         element and wall world state from the bodies; skin test
 //   rebuild      (when the skin is used up) re-sort, cell grid, Verlet list, history by key
-//   forces       every contact independently, in parallel (contact_law.hpp)
-//   gather       per body, its contacts in partner-id order: fixed-order sums
+//   forces       every contact independently, in parallel (contact_law.hpp), each added into its two
+//                elements' sums in key order (every element's partners by id: fixed-order sums)
+//   gather       per body, its elements' sums in local order
 //   kick         v += ½dt·a
 //   guards       NaN/Inf, explosive overlap, energy blow-up
 //

@@ -84,8 +84,8 @@ void pair_candidates(const World& w, const std::vector<double>& xs, const std::v
       const int cx = g.cx(xs[i]), cy = g.cy(ys[i]);
       const ElemHot& ei = w.el[i];
       // Half the stencil: the element's own cell (partners after it) and the four cells ahead of it; of
-      // two neighbouring cells, one is ahead of the other, so every pair is met once. The order of the list
-      // changes no bit (the forces are per contact, every sum runs in key or partner-id order).
+      // two neighbouring cells, one is ahead of the other, so every pair is met once. The order found here
+      // changes no bit: install() puts the list in key order.
       constexpr int kAhead[5][2] = {{0, 0}, {1, 0}, {-1, 1}, {0, 1}, {1, 1}};
       for (const auto& d : kAhead) {
         const int xx = cx + d[0], yy = cy + d[1];
@@ -193,44 +193,6 @@ void build_candidates(const World& w, const std::vector<double>& xs, const std::
   ncp = out.size() - ncc - ncs;
 }
 
-std::uint32_t partner_gid(const World& w, std::size_t k, int side) {
-  const Contact& c = w.contacts[k];
-  if (side == 1) return static_cast<std::uint32_t>(w.eid[c.a]);
-  if (k < w.n_cc) return static_cast<std::uint32_t>(w.eid[c.b]);
-  if (k < w.n_cc + w.n_cs) return kSegmentIdBase + static_cast<std::uint32_t>(w.segs[c.b].id);
-  return kPlaneIdBase + static_cast<std::uint32_t>(w.planes[c.b].id);
-}
-
-// Per element, its contacts sorted by partner id: the fixed order of the gather. The elements' sorts are
-// independent (each writes its own stretch of adj), so they are shared out among the threads.
-void build_adjacency(World& w) {
-  const std::size_t n = w.el.size();
-  w.adj_begin.assign(n + 1, 0);
-  for (std::size_t k = 0; k < w.contacts.size(); ++k) {
-    ++w.adj_begin[w.contacts[k].a + 1];
-    if (k < w.n_cc) ++w.adj_begin[w.contacts[k].b + 1];
-  }
-  std::partial_sum(w.adj_begin.begin(), w.adj_begin.end(), w.adj_begin.begin());
-  w.adj.resize(w.adj_begin[n]);
-  std::vector<std::int32_t> fill(w.adj_begin.begin(), w.adj_begin.end() - 1);
-  for (std::size_t k = 0; k < w.contacts.size(); ++k) {
-    const std::int32_t ki = static_cast<std::int32_t>(k);
-    w.adj[fill[w.contacts[k].a]++] = ki << 1;
-    if (k < w.n_cc) w.adj[fill[w.contacts[k].b]++] = (ki << 1) | 1;
-  }
-  const std::int64_t ne = static_cast<std::int64_t>(n);
-#pragma omp parallel for schedule(static, 1024)
-  for (std::int64_t i = 0; i < ne; ++i) {
-    auto* b = w.adj.data() + w.adj_begin[i];
-    auto* e = w.adj.data() + w.adj_begin[i + 1];
-    if (e - b < 2) continue;
-    std::sort(b, e, [&](std::int32_t u, std::int32_t v) {
-      return partner_gid(w, static_cast<std::size_t>(u >> 1), u & 1) <
-             partner_gid(w, static_cast<std::size_t>(v >> 1), v & 1);
-    });
-  }
-}
-
 // The contacts in key order. Keys are unique (a pair is a candidate once), so any correct sort gives the
 // same order: (key, index) pairs sorted in two halves side by side, then merged.
 std::vector<std::int32_t> key_order(const std::vector<std::uint64_t>& keys) {
@@ -261,7 +223,24 @@ std::vector<std::int32_t> key_order(const std::vector<std::uint64_t>& keys) {
 // by key; old contacts absent from the new list retire their books.
 void install(World& w, std::vector<Contact>&& fresh, std::vector<std::uint64_t>&& keys, std::size_t ncc,
              std::size_t ncs, std::size_t ncp) {
+  // Each range in key order: the force kernels add a contact into its two elements as they walk the list,
+  // and key order is every element's partner-id order. The global key order, split by range, gives each
+  // range's order (the ranges keep their places) and, in the new places, the global order itself.
   std::vector<std::int32_t> nord = key_order(keys);
+  {
+    std::size_t fill[3] = {0, ncc, ncc + ncs};
+    std::vector<Contact> c2(fresh.size());
+    std::vector<std::uint64_t> k2(keys.size());
+    for (std::int32_t& i : nord) {
+      const std::size_t u = static_cast<std::size_t>(i);
+      std::size_t& f = fill[u < ncc ? 0 : u < ncc + ncs ? 1 : 2];
+      c2[f] = fresh[u];
+      k2[f] = keys[u];
+      i = static_cast<std::int32_t>(f++);
+    }
+    fresh = std::move(c2);
+    keys = std::move(k2);
+  }
   const std::vector<std::int32_t>& oord = w.corder;
   std::vector<ContactForce> fresh_force(fresh.size());
   std::size_t io = 0, in = 0;
@@ -291,7 +270,8 @@ void install(World& w, std::vector<Contact>&& fresh, std::vector<std::uint64_t>&
   w.ckey = std::move(keys);
   w.corder = std::move(nord);
   w.n_cc = ncc; w.n_cs = ncs; w.n_cp = ncp;
-  build_adjacency(w);
+  w.esum.assign(w.el.size(), ElemForce{});
+  ++w.list_serial;
   w.list_valid = true;
 }
 
@@ -350,7 +330,6 @@ void resort_bodies(World& w) {
     W.contacts[k].a = old_to_new_elem[W.contacts[k].a];
     if (k < W.n_cc) W.contacts[k].b = old_to_new_elem[W.contacts[k].b];
   }
-  if (W.list_valid) build_adjacency(W);
 }
 
 void rebuild_contacts(World& w, bool allow_resort) {

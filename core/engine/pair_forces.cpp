@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 
 #include "core/engine/avx2.hpp"
 #include "core/engine/contact_law.hpp"
@@ -14,11 +15,28 @@ namespace {
 
 std::atomic<bool> g_vector_on{true};
 
-}  // namespace
+// One contact's force into the sums of its two elements: side a takes (fx, fy, ta), side b (−fx, −fy, tb);
+// a side whose spill bit is set puts its contribution aside instead (ScatterPlan).
+inline void add_side(ElemForce& s, double fx, double fy, double t) {
+  s.fx += fx;
+  s.fy += fy;
+  s.t += t;
+}
+inline void scatter_scalar(ElemForce* S, const Contact& c, const ContactForce& f, std::uint8_t spill,
+                           std::vector<SpillEntry>* aside) {
+  if (spill & 1) aside->push_back({c.a, {f.fx, f.fy, f.ta, f.tb}});
+  else add_side(S[c.a], f.fx, f.fy, f.ta);
+  if (spill & 2) aside->push_back({c.b, {-f.fx, -f.fy, f.tb, f.ta}});
+  else add_side(S[c.b], -f.fx, -f.fy, f.tb);
+}
 
 // Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (40 B) and forces
-// (32 B) and reads two element lines.
-int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1) {
+// (32 B), reads two element lines and, unless `aside` is null (the forces alone), adds into two element
+// sums. A pair apart adds nothing: its force is zero, and a sum that starts at +0 is never −0 (x + y rounds
+// to −0 only where both are −0), so adding ±0 would change no bit.
+int forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
+  ElemForce* S = w.esum.data();
+  const std::uint8_t* spill = w.scatter.spill.data();
   const double ratio = w.params.max_overlap_ratio;
   Contact* C = w.contacts.data();
   ContactForce* F = w.cforce.data();
@@ -56,8 +74,20 @@ int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k
       c.w_bnd += pw * dt_hist;
     }
     bad |= delta > ratio * std::min(ea.r, eb.r);
+    if (aside) scatter_scalar(S, c, F[k], spill[k], aside);
   }
   return bad;
+}
+
+}  // namespace
+
+int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
+  return forces_scalar(w, dt_hist, k0, k1, aside);
+}
+
+void add_aside(World& w, const std::vector<SpillEntry>& aside) {
+  ElemForce* S = w.esum.data();
+  for (const SpillEntry& e : aside) add_side(S[e.elem], e.f[0], e.f[1], e.f[2]);
 }
 
 void set_vector_kernel(bool on) { g_vector_on.store(on); }
@@ -210,24 +240,69 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
     _mm256_storeu_pd(&f[2].fx, ta_new);
     _mm256_storeu_pd(&f[3].fx, tb_new);
   }
-  if (k < k1) bad |= pair_forces_scalar(w, dt_hist, k, k1);
+  if (k < k1) bad |= forces_scalar(w, dt_hist, k, k1, nullptr);  // the forces alone: scatter_avx2 adds them
   return bad;
+}
+
+// Contacts [k0, k1) into their elements' sums, in list order: side a adds (fx, fy, ta), side b (−fx, −fy, tb)
+// as one four-lane add each (the fourth lane means nothing). A pass of its own after the forces of a short
+// stretch (still in cache): in the force kernel the eight adds of a group of four came at the end of a long
+// dependency chain and cost more than the old gather. A pair apart adds its zero force, as the scalar kernel
+// skips it: the same sums (see there).
+PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
+  ElemForce* S = w.esum.data();
+  const Contact* C = w.contacts.data();
+  const ContactForce* F = w.cforce.data();
+  const std::uint8_t* spill = w.scatter.spill.data();
+  const __m256d flip_xy = _mm256_set_pd(0.0, 0.0, -0.0, -0.0);
+  for (std::int64_t k = k0; k < k1; ++k) {
+    const __m256d f = _mm256_loadu_pd(&F[k].fx);
+    const __m256d fb = _mm256_xor_pd(_mm256_permute_pd(f, 0b0110), flip_xy);  // −fx, −fy, tb, ta
+    const std::int32_t a = C[k].a, b = C[k].b;
+    if (spill[k] == 0) [[likely]] {
+      _mm256_store_pd(&S[a].fx, _mm256_add_pd(_mm256_load_pd(&S[a].fx), f));
+      _mm256_store_pd(&S[b].fx, _mm256_add_pd(_mm256_load_pd(&S[b].fx), fb));
+      continue;
+    }
+    SpillEntry e;
+    if (spill[k] & 1) {
+      e.elem = a;
+      _mm256_storeu_pd(e.f, f);
+      aside->push_back(e);
+    } else {
+      _mm256_store_pd(&S[a].fx, _mm256_add_pd(_mm256_load_pd(&S[a].fx), f));
+    }
+    if (spill[k] & 2) {
+      e.elem = b;
+      _mm256_storeu_pd(e.f, fb);
+      aside->push_back(e);
+    } else {
+      _mm256_store_pd(&S[b].fx, _mm256_add_pd(_mm256_load_pd(&S[b].fx), fb));
+    }
+  }
 }
 
 #undef PILEBED_PARAM
 
 }  // namespace
 
-int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1) {
-  if (!vector_kernel_available()) return pair_forces_scalar(w, dt_hist, k0, k1);
-  return pair_forces_avx2_body(w, dt_hist, k0, k1);
+int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
+  if (!vector_kernel_available()) return pair_forces_scalar(w, dt_hist, k0, k1, aside);
+  constexpr std::int64_t kStretch = 256;  // a multiple of four: only the last stretch has a scalar tail
+  int bad = 0;
+  for (std::int64_t k = k0; k < k1; k += kStretch) {
+    const std::int64_t ke = std::min(k1, k + kStretch);
+    bad |= pair_forces_avx2_body(w, dt_hist, k, ke);
+    scatter_avx2(w, k, ke, aside);
+  }
+  return bad;
 }
 
 #else  // no x86-64: the scalar kernel only
 
 bool vector_kernel_available() { return false; }
-int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1) {
-  return pair_forces_scalar(w, dt_hist, k0, k1);
+int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
+  return pair_forces_scalar(w, dt_hist, k0, k1, aside);
 }
 
 #endif

@@ -9,17 +9,24 @@
 // between outcomes computed both ways. The build stays free of -march flags: the binary runs anywhere, and
 // the results do not depend on which kernel ran (test: SimdKernel.*).
 #include <cstdint>
+#include <vector>
 
 #include "core/engine/world.hpp"
 
 namespace pilebed {
 
-// Contacts [k0, k1) of the element–element range, scalar. Returns 1 if one exceeded the overlap limit.
-int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1);
+// Contacts [k0, k1) of the element–element range, scalar: each contact's force, history and books, and its
+// force added into its two elements' sums (World::esum) in list order, which is key order. [k0, k1) is one
+// chunk of w.scatter (or within one): a side its spill bit marks goes to `aside` instead, for add_aside()
+// once the pass is over. Returns 1 if one exceeded the overlap limit.
+int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside);
 
 // The same, four contacts at a time (a remainder below four goes to the scalar kernel). Only where
 // vector_kernel_available(); elsewhere it runs the scalar kernel.
-int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1);
+int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside);
+
+// A chunk's contributions put aside, added into the element sums in their order.
+void add_aside(World& w, const std::vector<SpillEntry>& aside);
 
 // Whether this CPU runs the AVX2 kernel.
 bool vector_kernel_available();

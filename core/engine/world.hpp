@@ -15,7 +15,7 @@
 //    element, for element–segment and element–plane contacts), so re-sorting never
 //    flips a contact's orientation and hence never changes a rounding;
 //  - every floating-point sum whose order could depend on slots or threads is taken
-//    in stable-id or key order instead (see engine.cpp: gather, ledger).
+//    in stable-id or key order instead (see engine.cpp: the element sums, the ledger).
 #include <algorithm>
 #include <cstdint>
 #include <string>
@@ -110,6 +110,31 @@ struct ContactForce {
   double ta = 0, tb = 0;  // torque on a, on b, about their element centres, N·m
 };
 
+// An element's sum of its contact forces over one force pass: force x, force y, torque about the element's
+// centre (the fourth double pads the record to one 32-byte load; its value means nothing). The force kernels
+// add each contact into both of its elements as they go, in key order, which for every element is the order
+// of its partners' ids (SPEC §8: the same bits on any thread count and slot order); the body pass reads the
+// sums and clears them.
+struct alignas(32) ElemForce {
+  double fx = 0, fy = 0, t = 0, pad = 0;
+};
+
+// How the element–element contacts are split among the threads of a force pass, derived from the list and
+// the thread count (not state). Contacts [begin[c], begin[c+1]) form chunk c. An element's sum belongs to the
+// first chunk that meets it; a later chunk puts its contributions to that element aside (spill bit 1: side
+// a, 2: side b), and they are added after the pass, chunk by chunk, in key order: the serial order exactly.
+struct SpillEntry {
+  std::int32_t elem;
+  double f[4];
+};
+struct ScatterPlan {
+  std::uint64_t list_serial = ~0ull;  // World::list_serial the plan was made for
+  int chunks = 0;
+  std::vector<std::int64_t> begin;  // chunks + 1
+  std::vector<std::uint8_t> spill;  // per element–element contact
+  std::vector<std::vector<SpillEntry>> aside;  // per chunk, this pass's contributions put aside
+};
+
 // A contact as a checkpoint stores it: by key, not by slot.
 struct ContactRecord {
   std::uint64_t key = 0;
@@ -195,14 +220,15 @@ class World {
   std::vector<Plane> planes;
 
   // ---- contacts --------------------------------------------------------------
-  std::vector<Contact> contacts;      // [0,n_cc) element–element, [n_cc,n_cc+n_cs) element–segment, rest element–plane
+  // [0,n_cc) element–element, [n_cc,n_cc+n_cs) element–segment, rest element–plane; each range in key order.
+  std::vector<Contact> contacts;
   std::vector<ContactForce> cforce;   // parallel to contacts
   std::size_t n_cc = 0, n_cs = 0, n_cp = 0;
-  // Per element, its contacts as (contact index << 1 | side b), in partner-id order.
-  std::vector<std::int32_t> adj_begin;  // n_elem + 1
-  std::vector<std::int32_t> adj;
   std::vector<std::uint64_t> ckey;    // key of each contact
-  std::vector<std::int32_t> corder;   // contact indices in key order
+  std::vector<std::int32_t> corder;   // contact indices in key order (the three ranges merged)
+  std::uint64_t list_serial = 0;      // counts the lists installed (a ScatterPlan's validity)
+  std::vector<ElemForce> esum;        // per element slot: the force pass's sums (zero between passes)
+  ScatterPlan scatter;                // derived from the list and the thread count
   double seg_ref_disp = 0;            // bound on wall displacement since the last rebuild, m
   std::vector<double> seg_refx, seg_refy;  // wall body translation at the last rebuild (by segment)
 

@@ -20,7 +20,9 @@ namespace pilebed {
 // three pointers in every standard library); change them only together with this file.
 #if defined(__LP64__)
 // World::times (wall-clock and work accounting, 64 bytes) is counted here but deliberately not written: it is not state.
-static_assert(sizeof(World) == 1312, "World changed: update the checkpoint (checkpoint.cpp, checkpoint.md)");
+// Nor are list_serial, esum and scatter (112 bytes): the element sums are zero between force passes, and the plan
+// is made again from the list.
+static_assert(sizeof(World) == 1384, "World changed: update the checkpoint (checkpoint.cpp, checkpoint.md)");
 static_assert(sizeof(SimParams) == 80, "SimParams changed: update write_params_attrs/read_params and the schema");
 static_assert(sizeof(Ledger) == 88, "Ledger changed: update /pilebed/ledger and the schema");
 static_assert(sizeof(Segment) == 96, "Segment changed: update /pilebed/segments and the schema");
@@ -455,8 +457,7 @@ std::vector<ContactRecord> read_contact_records(const Group& k) {
 
 // A list that was invalid when saved (bodies added or re-kinded since the last rebuild): the next
 // step rebuilds it and only needs the old contacts' keys and books, so they are put back by key
-// with slots resolved through the id maps. The adjacency is left empty: nothing reads it before
-// the rebuild.
+// with slots resolved through the id maps. Nothing steps on it before the rebuild.
 void restore_stale_list(World& w, const std::vector<ContactRecord>& rec, const Group& k) {
   std::vector<Contact> cc, cs, cp;
   std::vector<ContactForce> fcc, fcs, fcp;
@@ -497,8 +498,6 @@ void restore_stale_list(World& w, const std::vector<ContactRecord>& rec, const G
   w.corder.resize(w.ckey.size());
   std::iota(w.corder.begin(), w.corder.end(), 0);
   std::sort(w.corder.begin(), w.corder.end(), [&](std::int32_t a, std::int32_t b) { return w.ckey[a] < w.ckey[b]; });
-  w.adj_begin.assign(w.n_elements() + 1, 0);
-  w.adj.clear();
 }
 
 StageState read_stage(const Group& m, const std::string& path) {
