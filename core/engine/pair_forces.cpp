@@ -125,11 +125,6 @@ PILEBED_AVX2 inline Lanes load_elements(const ElemHot* E, const std::int32_t (&s
   return L;
 }
 
-PILEBED_AVX2 inline __m256d lane_mask(bool m0, bool m1, bool m2, bool m3) {
-  return _mm256_castsi256_pd(_mm256_set_epi64x(-static_cast<long long>(m3), -static_cast<long long>(m2),
-                                               -static_cast<long long>(m1), -static_cast<long long>(m0)));
-}
-
 // One contact parameter across the lanes: a broadcast where the four pairs share their materials (nearly
 // always), else one value per lane.
 #define PILEBED_PARAM(field)                                                                             \
@@ -140,7 +135,8 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
   ContactForce* F = w.cforce.data();
   const ElemHot* E = w.el.data();
   const ContactParams* PT = w.pair_table.data();
-  const int nm = w.n_mat;
+  const std::uint32_t* CL = w.cclass.data();
+  const __m256i driven_a = _mm256_set1_epi64x(World::kClassDrivenA), driven_b = _mm256_set1_epi64x(World::kClassDrivenB);
   const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), half = _mm256_set1_pd(0.5);
   const __m256d two = _mm256_set1_pd(2.0), sign = _mm256_set1_pd(-0.0);
   const __m256d dt = _mm256_set1_pd(dt_hist), ratio = _mm256_set1_pd(w.params.max_overlap_ratio);
@@ -152,13 +148,18 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
     const std::int32_t sa[4] = {c[0].a, c[1].a, c[2].a, c[3].a};
     const std::int32_t sb[4] = {c[0].b, c[1].b, c[2].b, c[3].b};
     const Lanes A = load_elements(E, sa), B = load_elements(E, sb);
+    // The pair classes of the four (World::cclass): the material pair and the driven sides, one 16-byte load.
+    const std::uint32_t* cl = CL + k;
+    const __m256i cl64 = _mm256_cvtepu32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(cl)));
+    const __m256d da = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_a), driven_a));
+    const __m256d db = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_b), driven_b));
+    const std::uint32_t p0 = cl[0] & World::kClassPair;
+    const bool same = (cl[1] & World::kClassPair) == p0 && (cl[2] & World::kClassPair) == p0 &&
+                      (cl[3] & World::kClassPair) == p0;
     const ContactParams* P[4];
-    for (int i = 0; i < 4; ++i) P[i] = PT + E[sa[i]].mat * nm + E[sb[i]].mat;
-    const bool same = P[0] == P[1] && P[0] == P[2] && P[0] == P[3];
+    for (int i = 0; i < 4; ++i) P[i] = PT + (cl[i] & World::kClassPair);
     const __m256d kn = PILEBED_PARAM(kn), ks = PILEBED_PARAM(ks), cn = PILEBED_PARAM(cn);
     const __m256d cs = PILEBED_PARAM(cs), mu = PILEBED_PARAM(mu);
-    const __m256d da = lane_mask(E[sa[0]].driven, E[sa[1]].driven, E[sa[2]].driven, E[sa[3]].driven);
-    const __m256d db = lane_mask(E[sb[0]].driven, E[sb[1]].driven, E[sb[2]].driven, E[sb[3]].driven);
     // History and books (fs, d_visc, d_fric, w_bnd are contiguous in a Contact), and the last force.
     __m256d FS = _mm256_loadu_pd(&c[0].fs), DV = _mm256_loadu_pd(&c[1].fs);
     __m256d DF = _mm256_loadu_pd(&c[2].fs), WB = _mm256_loadu_pd(&c[3].fs);

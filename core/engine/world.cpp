@@ -11,6 +11,7 @@ void World::set_materials(int n, std::vector<ContactParams> table) {
   if (n <= 0 || table.size() != static_cast<std::size_t>(n) * n)
     throw Error("material pair table: expected " + std::to_string(n) + "x" + std::to_string(n) +
                 " entries, got " + std::to_string(table.size()));
+  if (n != n_mat) list_valid = false;  // the list's pair classes index the table by n_mat
   n_mat = n;
   pair_table = std::move(table);
 }

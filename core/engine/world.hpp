@@ -226,6 +226,11 @@ class World {
   std::size_t n_cc = 0, n_cs = 0, n_cp = 0;
   std::vector<std::uint64_t> ckey;    // key of each contact
   std::vector<std::int32_t> corder;   // contact indices in key order (the three ranges merged)
+  // Per element–element contact, what the vector kernel would otherwise look up in both element lines: the
+  // pair-table index (mat_a · n_mat + mat_b) and whether side a (kClassDrivenA) and side b (kClassDrivenB)
+  // are driven. Made with the list (a change of kind or material invalidates it); padded by three.
+  std::vector<std::uint32_t> cclass;
+  static constexpr std::uint32_t kClassDrivenA = 1u << 30, kClassDrivenB = 1u << 31, kClassPair = (1u << 30) - 1;
   std::uint64_t list_serial = 0;      // counts the lists installed (a ScatterPlan's validity)
   std::vector<ElemForce> esum;        // per element slot: the force pass's sums (zero between passes)
   ScatterPlan scatter;                // derived from the list and the thread count

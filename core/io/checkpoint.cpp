@@ -20,9 +20,9 @@ namespace pilebed {
 // three pointers in every standard library); change them only together with this file.
 #if defined(__LP64__)
 // World::times (wall-clock and work accounting, 64 bytes) is counted here but deliberately not written: it is not state.
-// Nor are list_serial, esum and scatter (112 bytes): the element sums are zero between force passes, and the plan
-// is made again from the list.
-static_assert(sizeof(World) == 1384, "World changed: update the checkpoint (checkpoint.cpp, checkpoint.md)");
+// Nor are cclass, list_serial, esum and scatter (136 bytes): the element sums are zero between force passes, and
+// the pair classes and the plan are made again with the list.
+static_assert(sizeof(World) == 1408, "World changed: update the checkpoint (checkpoint.cpp, checkpoint.md)");
 static_assert(sizeof(SimParams) == 80, "SimParams changed: update write_params_attrs/read_params and the schema");
 static_assert(sizeof(Ledger) == 88, "Ledger changed: update /pilebed/ledger and the schema");
 static_assert(sizeof(Segment) == 96, "Segment changed: update /pilebed/segments and the schema");
