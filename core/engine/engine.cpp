@@ -108,7 +108,7 @@ void plan_scatter(World& w, int chunks) {
 // thread or two, the order of the whole list walked once. Returns 1 if one exceeded the overlap limit.
 int element_pair_forces(World& w, double dt_hist) {
   const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
-  constexpr std::int64_t kMinChunk = 2048;  // below this, a thread's share costs less than waking it
+  constexpr std::int64_t kMinChunk = 2048;  // no run shorter (about 40 µs of one core; not tuned)
   const int chunks = static_cast<int>(std::clamp<std::int64_t>(ncc / kMinChunk, 1, std::max(1, omp_get_max_threads())));
   plan_scatter(w, chunks);
   ScatterPlan& P = w.scatter;
