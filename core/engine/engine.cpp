@@ -86,7 +86,7 @@ void plan_scatter(World& w, int chunks) {
   P.chunks = chunks;
   P.begin.assign(static_cast<std::size_t>(chunks) + 1, ncc);
   for (int c = 0; c < chunks; ++c) P.begin[c] = (ncc * c / chunks) & ~std::int64_t{3};
-  P.spill.assign(static_cast<std::size_t>(ncc) + 4, 0);
+  P.spill.assign(static_cast<std::size_t>(ncc), 0);
   P.aside.resize(static_cast<std::size_t>(chunks));
   if (chunks < 2) return;
   std::vector<std::int32_t> first(w.el.size(), -1);
@@ -169,12 +169,7 @@ int element_segment_forces(World& w, double dt_hist) {
   // Into the elements' sums in key order, after every element–element contact (a wall's id comes after every
   // element's); a contact apart adds its zero.
   ElemForce* Sum = w.esum.data();
-  for (std::int64_t q = ncc; q < ncc + ncs; ++q) {
-    ElemForce& s = Sum[C[q].a];
-    s.fx += F[q].fx;
-    s.fy += F[q].fy;
-    s.t += F[q].ta;
-  }
+  for (std::int64_t q = ncc; q < ncc + ncs; ++q) Sum[C[q].a].add(F[q].fx, F[q].fy, F[q].ta);
   return bad;
 }
 
@@ -210,10 +205,7 @@ int element_plane_forces(World& w, double dt_hist) {
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     bad |= delta > ratio * ea.r;
-    ElemForce& s = Sum[c.a];
-    s.fx += F[q].fx;
-    s.fy += F[q].fy;
-    s.t += F[q].ta;
+    Sum[c.a].add(F[q].fx, F[q].fy, F[q].ta);
   }
   return bad;
 }

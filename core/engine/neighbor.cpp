@@ -270,7 +270,7 @@ void install(World& w, std::vector<Contact>&& fresh, std::vector<std::uint64_t>&
   w.ckey = std::move(keys);
   w.corder = std::move(nord);
   w.n_cc = ncc; w.n_cs = ncs; w.n_cp = ncp;
-  w.cclass.assign(ncc + 3, 0);
+  w.cclass.assign(ncc, 0);
   for (std::size_t k = 0; k < ncc; ++k) {
     const ElemHot &ea = w.el[w.contacts[k].a], &eb = w.el[w.contacts[k].b];
     w.cclass[k] = static_cast<std::uint32_t>(ea.mat * w.n_mat + eb.mat) | (ea.driven ? World::kClassDrivenA : 0u) |

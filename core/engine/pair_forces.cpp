@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
-#include <cstring>
 
 #include "core/engine/avx2.hpp"
 #include "core/engine/contact_law.hpp"
@@ -17,24 +16,22 @@ std::atomic<bool> g_vector_on{true};
 
 // One contact's force into the sums of its two elements: side a takes (fx, fy, ta), side b (−fx, −fy, tb);
 // a side whose spill bit is set puts its contribution aside instead (ScatterPlan).
-inline void add_side(ElemForce& s, double fx, double fy, double t) {
-  s.fx += fx;
-  s.fy += fy;
-  s.t += t;
-}
 inline void scatter_scalar(ElemForce* S, const Contact& c, const ContactForce& f, std::uint8_t spill,
                            std::vector<SpillEntry>* aside) {
   if (spill & 1) aside->push_back({c.a, {f.fx, f.fy, f.ta, f.tb}});
-  else add_side(S[c.a], f.fx, f.fy, f.ta);
+  else S[c.a].add(f.fx, f.fy, f.ta);
   if (spill & 2) aside->push_back({c.b, {-f.fx, -f.fy, f.tb, f.ta}});
-  else add_side(S[c.b], -f.fx, -f.fy, f.tb);
+  else S[c.b].add(-f.fx, -f.fy, f.tb);
 }
+
+}  // namespace
 
 // Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (40 B) and forces
 // (32 B), reads two element lines and, unless `aside` is null (the forces alone), adds into two element
 // sums. A pair apart adds nothing: its force is zero, and a sum that starts at +0 is never −0 (x + y rounds
 // to −0 only where both are −0), so adding ±0 would change no bit.
-int forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
+
+int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
   ElemForce* S = w.esum.data();
   const std::uint8_t* spill = w.scatter.spill.data();
   const double ratio = w.params.max_overlap_ratio;
@@ -79,15 +76,9 @@ int forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, st
   return bad;
 }
 
-}  // namespace
-
-int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
-  return forces_scalar(w, dt_hist, k0, k1, aside);
-}
-
 void add_aside(World& w, const std::vector<SpillEntry>& aside) {
   ElemForce* S = w.esum.data();
-  for (const SpillEntry& e : aside) add_side(S[e.elem], e.f[0], e.f[1], e.f[2]);
+  for (const SpillEntry& e : aside) S[e.elem].add(e.f[0], e.f[1], e.f[2]);
 }
 
 void set_vector_kernel(bool on) { g_vector_on.store(on); }
@@ -241,8 +232,21 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
     _mm256_storeu_pd(&f[2].fx, ta_new);
     _mm256_storeu_pd(&f[3].fx, tb_new);
   }
-  if (k < k1) bad |= forces_scalar(w, dt_hist, k, k1, nullptr);  // the forces alone: scatter_avx2 adds them
+  if (k < k1) bad |= pair_forces_scalar(w, dt_hist, k, k1, nullptr);  // the forces alone: scatter_avx2 adds them
   return bad;
+}
+
+// One side's contribution: added into its element's sum, or put aside (its spill bit).
+PILEBED_AVX2 inline void add_or_aside(ElemForce* S, std::int32_t e, __m256d v, bool put_aside,
+                                      std::vector<SpillEntry>* aside) {
+  if (put_aside) [[unlikely]] {
+    SpillEntry x;
+    x.elem = e;
+    _mm256_storeu_pd(x.f, v);
+    aside->push_back(x);
+    return;
+  }
+  _mm256_store_pd(&S[e].fx, _mm256_add_pd(_mm256_load_pd(&S[e].fx), v));
 }
 
 // Contacts [k0, k1) into their elements' sums, in list order: side a adds (fx, fy, ta), side b (−fx, −fy, tb)
@@ -259,27 +263,8 @@ PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, std::int64_t k1, std::
   for (std::int64_t k = k0; k < k1; ++k) {
     const __m256d f = _mm256_loadu_pd(&F[k].fx);
     const __m256d fb = _mm256_xor_pd(_mm256_permute_pd(f, 0b0110), flip_xy);  // −fx, −fy, tb, ta
-    const std::int32_t a = C[k].a, b = C[k].b;
-    if (spill[k] == 0) [[likely]] {
-      _mm256_store_pd(&S[a].fx, _mm256_add_pd(_mm256_load_pd(&S[a].fx), f));
-      _mm256_store_pd(&S[b].fx, _mm256_add_pd(_mm256_load_pd(&S[b].fx), fb));
-      continue;
-    }
-    SpillEntry e;
-    if (spill[k] & 1) {
-      e.elem = a;
-      _mm256_storeu_pd(e.f, f);
-      aside->push_back(e);
-    } else {
-      _mm256_store_pd(&S[a].fx, _mm256_add_pd(_mm256_load_pd(&S[a].fx), f));
-    }
-    if (spill[k] & 2) {
-      e.elem = b;
-      _mm256_storeu_pd(e.f, fb);
-      aside->push_back(e);
-    } else {
-      _mm256_store_pd(&S[b].fx, _mm256_add_pd(_mm256_load_pd(&S[b].fx), fb));
-    }
+    add_or_aside(S, C[k].a, f, spill[k] & 1, aside);
+    add_or_aside(S, C[k].b, fb, spill[k] & 2, aside);
   }
 }
 

@@ -117,6 +117,11 @@ struct ContactForce {
 // sums and clears them.
 struct alignas(32) ElemForce {
   double fx = 0, fy = 0, t = 0, pad = 0;
+  void add(double dfx, double dfy, double dt) {
+    fx += dfx;
+    fy += dfy;
+    t += dt;
+  }
 };
 
 // How the element–element contacts are split among the threads of a force pass, derived from the list and
@@ -228,7 +233,7 @@ class World {
   std::vector<std::int32_t> corder;   // contact indices in key order (the three ranges merged)
   // Per element–element contact, what the vector kernel would otherwise look up in both element lines: the
   // pair-table index (mat_a · n_mat + mat_b) and whether side a (kClassDrivenA) and side b (kClassDrivenB)
-  // are driven. Made with the list (a change of kind or material invalidates it); padded by three.
+  // are driven. Made with the list (a change of kind or material invalidates it).
   std::vector<std::uint32_t> cclass;
   static constexpr std::uint32_t kClassDrivenA = 1u << 30, kClassDrivenB = 1u << 31, kClassPair = (1u << 30) - 1;
   std::uint64_t list_serial = 0;      // counts the lists installed (a ScatterPlan's validity)
