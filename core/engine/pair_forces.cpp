@@ -116,50 +116,66 @@ PILEBED_AVX2 inline Lanes load_elements(const ElemHot* E, const std::int32_t (&s
   return L;
 }
 
-// One contact parameter across the lanes: a broadcast where the four pairs share their materials (nearly
-// always), else one value per lane.
-#define PILEBED_PARAM(field)                                                                             \
-  (same ? _mm256_set1_pd(P[0]->field) : _mm256_set_pd(P[3]->field, P[2]->field, P[1]->field, P[0]->field))
+// The lanes of a group that a stretch keeps (bit l: lane l), packed to the front: for each of the 16 masks, the
+// 32-bit source lanes of _mm256_permutevar8x32 that move the kept doubles (two 32-bit lanes each) or the
+// kept 32-bit offsets (lanes 0–3) forward in order.
+struct PackTables {
+  alignas(32) std::int32_t dbl[16][8];
+  alignas(32) std::int32_t i32[16][8];
+  constexpr PackTables() : dbl{}, i32{} {
+    for (int m = 0; m < 16; ++m) {
+      int p = 0;
+      for (int l = 0; l < 4; ++l)
+        if (m & (1 << l)) {
+          dbl[m][2 * p] = 2 * l;
+          dbl[m][2 * p + 1] = 2 * l + 1;
+          i32[m][p] = l;
+          ++p;
+        }
+    }
+  }
+};
+constexpr PackTables kPack;
 
-PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0, std::int64_t k1) {
-  Contact* C = w.contacts.data();
-  ContactForce* F = w.cforce.data();
+// A stretch of the list, the contacts the law must see packed to the front: those that touch, and those
+// apart whose spring or force is not yet zero (release_contact). The rest are apart with nothing to
+// release: the law would leave their history, books and zero force as they are, and their zero force
+// adds nothing to a sum (see the scalar kernel), so neither the law nor the adds visit them. On the study
+// scale at rest they are 43% of the candidates (85,382, of which 48,448 touch), on the bench bed 28%.
+// What the law reads of the two elements is kept with each (one array per field), computed here four
+// lanes at a time; `off` is the contact's offset in the stretch, in list order.
+constexpr std::int64_t kStretch = 256;  // a multiple of four: only the last stretch has a scalar tail
+struct alignas(32) Stretch {
+  // + 4: a group's packed store writes four entries wherever the packed list ends.
+  double nx[kStretch + 4], ny[kStretch + 4], delta[kStretch + 4], arm_a[kStretch + 4], arm_b[kStretch + 4];
+  double vax[kStretch + 4], vay[kStretch + 4], vbx[kStretch + 4], vby[kStretch + 4], touch[kStretch + 4];
+  std::int32_t off[kStretch + 4];
+  std::int64_t n = 0;  // contacts kept
+};
+
+// The lanes of v that a pack table row keeps, stored at dst onwards.
+PILEBED_AVX2 inline void put_packed(double* dst, __m256d v, __m256i row) {
+  _mm256_storeu_pd(dst, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), row)));
+}
+
+// Groups of four contacts from k0 into st; returns 1 if one that touches exceeds the overlap limit. The
+// geometry is pair_forces_scalar's, operation for operation.
+PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t groups, Stretch& st) {
+  const Contact* C = w.contacts.data();
+  const ContactForce* F = w.cforce.data();
   const ElemHot* E = w.el.data();
-  const ContactParams* PT = w.pair_table.data();
-  const std::uint32_t* CL = w.cclass.data();
-  const __m256i driven_a = _mm256_set1_epi64x(World::kClassDrivenA), driven_b = _mm256_set1_epi64x(World::kClassDrivenB);
-  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), half = _mm256_set1_pd(0.5);
-  const __m256d two = _mm256_set1_pd(2.0), sign = _mm256_set1_pd(-0.0);
-  const __m256d dt = _mm256_set1_pd(dt_hist), ratio = _mm256_set1_pd(w.params.max_overlap_ratio);
+  const __m256d half = _mm256_set1_pd(0.5), one = _mm256_set1_pd(1.0), zero = _mm256_setzero_pd();
+  const __m256d ratio = _mm256_set1_pd(w.params.max_overlap_ratio);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 0, 0, 0, 0);
   int bad = 0;
-  std::int64_t k = k0;
-  for (; k + 4 <= k1; k += 4) {
-    Contact* c = C + k;
-    ContactForce* f = F + k;
+  std::int64_t n = 0;
+  for (std::int64_t q = 0; q < groups; ++q) {
+    const Contact* c = C + k0 + 4 * q;
+    const ContactForce* f = F + k0 + 4 * q;
     const std::int32_t sa[4] = {c[0].a, c[1].a, c[2].a, c[3].a};
     const std::int32_t sb[4] = {c[0].b, c[1].b, c[2].b, c[3].b};
     const Lanes A = load_elements(E, sa), B = load_elements(E, sb);
-    // The pair classes of the four (World::cclass): the material pair and the driven sides, one 16-byte load.
-    const std::uint32_t* cl = CL + k;
-    const __m256i cl64 = _mm256_cvtepu32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(cl)));
-    const __m256d da = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_a), driven_a));
-    const __m256d db = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_b), driven_b));
-    const std::uint32_t p0 = cl[0] & World::kClassPair;
-    const bool same = (cl[1] & World::kClassPair) == p0 && (cl[2] & World::kClassPair) == p0 &&
-                      (cl[3] & World::kClassPair) == p0;
-    const ContactParams* P[4];
-    for (int i = 0; i < 4; ++i) P[i] = PT + (cl[i] & World::kClassPair);
-    const __m256d kn = PILEBED_PARAM(kn), ks = PILEBED_PARAM(ks), cn = PILEBED_PARAM(cn);
-    const __m256d cs = PILEBED_PARAM(cs), mu = PILEBED_PARAM(mu);
-    // History and books (fs, d_visc, d_fric, w_bnd are contiguous in a Contact), and the last force.
-    __m256d FS = _mm256_loadu_pd(&c[0].fs), DV = _mm256_loadu_pd(&c[1].fs);
-    __m256d DF = _mm256_loadu_pd(&c[2].fs), WB = _mm256_loadu_pd(&c[3].fs);
-    transpose4(FS, DV, DF, WB);
-    __m256d FX0 = _mm256_loadu_pd(&f[0].fx), FY0 = _mm256_loadu_pd(&f[1].fx);
-    __m256d TA0 = _mm256_loadu_pd(&f[2].fx), TB0 = _mm256_loadu_pd(&f[3].fx);
-    transpose4(FX0, FY0, TA0, TB0);
-
-    // Geometry, as pair_forces_scalar: touching unless d2 >= rs² (a NaN counts as touching there too).
+    // Touching unless d2 >= rs² (a NaN counts as touching there too).
     const __m256d dx = _mm256_sub_pd(B.x, A.x), dy = _mm256_sub_pd(B.y, A.y);
     const __m256d rs = _mm256_add_pd(A.r, B.r);
     const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
@@ -171,8 +187,85 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
     const __m256d arm_a = _mm256_sub_pd(A.r, _mm256_mul_pd(half, delta));
     const __m256d arm_b = _mm256_sub_pd(B.r, _mm256_mul_pd(half, delta));
     const __m256d wra = _mm256_mul_pd(A.w, arm_a), wrb = _mm256_mul_pd(B.w, arm_b);
-    const __m256d vax = _mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), vay = _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx));
-    const __m256d vbx = _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), vby = _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx));
+    const __m256d over = _mm256_cmp_pd(delta, _mm256_mul_pd(ratio, _mm256_min_pd(B.r, A.r)), _CMP_GT_OQ);
+    bad |= _mm256_movemask_pd(_mm256_and_pd(touch, over)) != 0;
+    // Kept: touching, or a spring or a force to release (fs, fx or fy not zero).
+    const __m256d fs = _mm256_set_pd(c[3].fs, c[2].fs, c[1].fs, c[0].fs);
+    const int fxy01 = _mm256_movemask_pd(_mm256_cmp_pd(_mm256_loadu2_m128d(&f[1].fx, &f[0].fx), zero, _CMP_NEQ_UQ));
+    const int fxy23 = _mm256_movemask_pd(_mm256_cmp_pd(_mm256_loadu2_m128d(&f[3].fx, &f[2].fx), zero, _CMP_NEQ_UQ));
+    const int held = _mm256_movemask_pd(_mm256_cmp_pd(fs, zero, _CMP_NEQ_UQ)) | ((fxy01 | fxy01 >> 1) & 1) |
+                     ((fxy01 >> 1 | fxy01 >> 2) & 2) | ((fxy23 | fxy23 >> 1) & 1) << 2 | ((fxy23 >> 1 | fxy23 >> 2) & 2) << 2;
+    const int keep = _mm256_movemask_pd(touch) | held;
+    if (keep == 0) continue;
+    const __m256i pd = _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.dbl[keep]));
+    put_packed(st.nx + n, nx, pd);
+    put_packed(st.ny + n, ny, pd);
+    put_packed(st.delta + n, delta, pd);
+    put_packed(st.arm_a + n, arm_a, pd);
+    put_packed(st.arm_b + n, arm_b, pd);
+    put_packed(st.vax + n, _mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), pd);
+    put_packed(st.vay + n, _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx)), pd);
+    put_packed(st.vbx + n, _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), pd);
+    put_packed(st.vby + n, _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx)), pd);
+    put_packed(st.touch + n, touch, pd);
+    const __m256i off = _mm256_add_epi32(lane, _mm256_set1_epi32(static_cast<std::int32_t>(4 * q)));
+    const __m256i pi = _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.i32[keep]));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(st.off + n), _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(off, pi)));
+    n += __builtin_popcount(static_cast<unsigned>(keep));
+  }
+  // The last group of the law takes four: its missing lanes repeat the last contact kept, which the law then
+  // computes from the same inputs and stores, with the same values, more than once.
+  for (std::int64_t i = n; n > 0 && i % 4 != 0; ++i) {
+    for (double* a : {st.nx, st.ny, st.delta, st.arm_a, st.arm_b, st.vax, st.vay, st.vbx, st.vby, st.touch}) a[i] = a[n - 1];
+    st.off[i] = st.off[n - 1];
+  }
+  st.n = n;
+  return bad;
+}
+
+// One contact parameter across the lanes: a broadcast where the four pairs share their materials (nearly
+// always), else one value per lane.
+#define PILEBED_PARAM(field)                                                                             \
+  (same ? _mm256_set1_pd(P[0]->field) : _mm256_set_pd(P[3]->field, P[2]->field, P[1]->field, P[0]->field))
+
+// The contact law on the contacts st keeps (from k0): apply_contact_law where touching, release_contact
+// where apart, as pair_forces_scalar does, term for term, four at a time.
+PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stretch& st) {
+  Contact* C = w.contacts.data();
+  ContactForce* F = w.cforce.data();
+  const ContactParams* PT = w.pair_table.data();
+  const std::uint32_t* CL = w.cclass.data();
+  const __m256i driven_a = _mm256_set1_epi64x(World::kClassDrivenA), driven_b = _mm256_set1_epi64x(World::kClassDrivenB);
+  const __m256d zero = _mm256_setzero_pd(), two = _mm256_set1_pd(2.0), sign = _mm256_set1_pd(-0.0);
+  const __m256d dt = _mm256_set1_pd(dt_hist);
+  for (std::int64_t i = 0; i < st.n; i += 4) {
+    const std::int64_t j[4] = {k0 + st.off[i], k0 + st.off[i + 1], k0 + st.off[i + 2], k0 + st.off[i + 3]};
+    Contact* c[4] = {C + j[0], C + j[1], C + j[2], C + j[3]};
+    ContactForce* f[4] = {F + j[0], F + j[1], F + j[2], F + j[3]};
+    // The pair classes of the four (World::cclass): the material pair and the driven sides.
+    const std::uint32_t cl[4] = {CL[j[0]], CL[j[1]], CL[j[2]], CL[j[3]]};
+    const __m256i cl64 = _mm256_cvtepu32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(cl)));
+    const __m256d da = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_a), driven_a));
+    const __m256d db = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_b), driven_b));
+    const std::uint32_t p0 = cl[0] & World::kClassPair;
+    const bool same = (cl[1] & World::kClassPair) == p0 && (cl[2] & World::kClassPair) == p0 &&
+                      (cl[3] & World::kClassPair) == p0;
+    const ContactParams* P[4];
+    for (int l = 0; l < 4; ++l) P[l] = PT + (cl[l] & World::kClassPair);
+    const __m256d kn = PILEBED_PARAM(kn), ks = PILEBED_PARAM(ks), cn = PILEBED_PARAM(cn);
+    const __m256d cs = PILEBED_PARAM(cs), mu = PILEBED_PARAM(mu);
+    // History and books (fs, d_visc, d_fric, w_bnd are contiguous in a Contact), and the last force.
+    __m256d FS = _mm256_loadu_pd(&c[0]->fs), DV = _mm256_loadu_pd(&c[1]->fs);
+    __m256d DF = _mm256_loadu_pd(&c[2]->fs), WB = _mm256_loadu_pd(&c[3]->fs);
+    transpose4(FS, DV, DF, WB);
+    __m256d FX0 = _mm256_loadu_pd(&f[0]->fx), FY0 = _mm256_loadu_pd(&f[1]->fx);
+    __m256d TA0 = _mm256_loadu_pd(&f[2]->fx), TB0 = _mm256_loadu_pd(&f[3]->fx);
+    transpose4(FX0, FY0, TA0, TB0);
+
+    const __m256d nx = _mm256_load_pd(st.nx + i), ny = _mm256_load_pd(st.ny + i);
+    const __m256d delta = _mm256_load_pd(st.delta + i), touch = _mm256_load_pd(st.touch + i);
+    const __m256d vax = _mm256_load_pd(st.vax + i), vay = _mm256_load_pd(st.vay + i);
+    const __m256d vbx = _mm256_load_pd(st.vbx + i), vby = _mm256_load_pd(st.vby + i);
     const __m256d vrx = _mm256_sub_pd(vbx, vax), vry = _mm256_sub_pd(vby, vay);
 
     // apply_contact_law, term for term.
@@ -195,22 +288,25 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
     const __m256d visc_slide = _mm256_add_pd(DV, _mm256_mul_pd(pnv, dt));
     const __m256d visc_stick =
         _mm256_add_pd(DV, _mm256_mul_pd(_mm256_add_pd(pnv, _mm256_mul_pd(_mm256_mul_pd(cs, vt), vt)), dt));
-    const __m256d two_ks = _mm256_mul_pd(two, ks);
-    const __m256d fric_slide = _mm256_add_pd(
-        DF, _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(ft, vt), dt),
-                          _mm256_div_pd(_mm256_sub_pd(_mm256_mul_pd(s, s), _mm256_mul_pd(FS, FS)), two_ks)));
-    const __m256d ta = _mm256_mul_pd(arm_a, ft), tb = _mm256_mul_pd(arm_b, ft);
+    // The friction books' one division: (s² − FS²) / 2ks where touching (used where it slides), FS² / 2ks
+    // where apart (used where a held spring is released). No lane uses both, and a group where no lane uses
+    // either (most, in a bed at rest) skips it.
+    const __m256d fs_set = _mm256_cmp_pd(FS, zero, _CMP_NEQ_UQ);
+    const __m256d fs2 = _mm256_mul_pd(FS, FS);
+    __m256d q_fric = zero;
+    if (_mm256_movemask_pd(_mm256_blendv_pd(fs_set, sliding, touch)) != 0)
+      q_fric = _mm256_div_pd(_mm256_blendv_pd(fs2, _mm256_sub_pd(_mm256_mul_pd(s, s), fs2), touch), _mm256_mul_pd(two, ks));
+    const __m256d fric_slide = _mm256_add_pd(DF, _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(ft, vt), dt), q_fric));
+    const __m256d ta = _mm256_mul_pd(_mm256_load_pd(st.arm_a + i), ft);
+    const __m256d tb = _mm256_mul_pd(_mm256_load_pd(st.arm_b + i), ft);
     const __m256d pw = _mm256_sub_pd(_mm256_and_pd(db, _mm256_add_pd(_mm256_mul_pd(fx, vbx), _mm256_mul_pd(fy, vby))),
                                      _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(fx, vax), _mm256_mul_pd(fy, vay))));
     const __m256d wb_touch = _mm256_add_pd(WB, _mm256_mul_pd(pw, dt));
-    const __m256d over = _mm256_cmp_pd(delta, _mm256_mul_pd(ratio, _mm256_min_pd(B.r, A.r)), _CMP_GT_OQ);
-    bad |= _mm256_movemask_pd(_mm256_and_pd(touch, over)) != 0;
 
     // release_contact(), where apart: a spring that held force is released, the force cleared.
-    const __m256d fs_set = _mm256_cmp_pd(FS, zero, _CMP_NEQ_UQ);
     const __m256d release = _mm256_or_pd(
         fs_set, _mm256_or_pd(_mm256_cmp_pd(FX0, zero, _CMP_NEQ_UQ), _mm256_cmp_pd(FY0, zero, _CMP_NEQ_UQ)));
-    const __m256d fric_release = _mm256_blendv_pd(DF, _mm256_add_pd(DF, _mm256_div_pd(_mm256_mul_pd(FS, FS), two_ks)), fs_set);
+    const __m256d fric_release = _mm256_blendv_pd(DF, _mm256_add_pd(DF, q_fric), fs_set);
 
     __m256d fs_new = _mm256_blendv_pd(_mm256_andnot_pd(release, FS), s, touch);
     __m256d dv_new = _mm256_blendv_pd(DV, _mm256_blendv_pd(visc_stick, visc_slide, sliding), touch);
@@ -218,23 +314,23 @@ PILEBED_AVX2 int pair_forces_avx2_body(World& w, double dt_hist, std::int64_t k0
                                       _mm256_blendv_pd(DF, fric_slide, sliding), touch);
     __m256d wb_new = _mm256_blendv_pd(WB, wb_touch, _mm256_and_pd(touch, _mm256_or_pd(da, db)));
     transpose4(fs_new, dv_new, df_new, wb_new);
-    _mm256_storeu_pd(&c[0].fs, fs_new);
-    _mm256_storeu_pd(&c[1].fs, dv_new);
-    _mm256_storeu_pd(&c[2].fs, df_new);
-    _mm256_storeu_pd(&c[3].fs, wb_new);
+    _mm256_storeu_pd(&c[0]->fs, fs_new);
+    _mm256_storeu_pd(&c[1]->fs, dv_new);
+    _mm256_storeu_pd(&c[2]->fs, df_new);
+    _mm256_storeu_pd(&c[3]->fs, wb_new);
     __m256d fx_new = _mm256_blendv_pd(_mm256_andnot_pd(release, FX0), fx, touch);
     __m256d fy_new = _mm256_blendv_pd(_mm256_andnot_pd(release, FY0), fy, touch);
     __m256d ta_new = _mm256_blendv_pd(_mm256_andnot_pd(release, TA0), ta, touch);
     __m256d tb_new = _mm256_blendv_pd(_mm256_andnot_pd(release, TB0), tb, touch);
     transpose4(fx_new, fy_new, ta_new, tb_new);
-    _mm256_storeu_pd(&f[0].fx, fx_new);
-    _mm256_storeu_pd(&f[1].fx, fy_new);
-    _mm256_storeu_pd(&f[2].fx, ta_new);
-    _mm256_storeu_pd(&f[3].fx, tb_new);
+    _mm256_storeu_pd(&f[0]->fx, fx_new);
+    _mm256_storeu_pd(&f[1]->fx, fy_new);
+    _mm256_storeu_pd(&f[2]->fx, ta_new);
+    _mm256_storeu_pd(&f[3]->fx, tb_new);
   }
-  if (k < k1) bad |= pair_forces_scalar(w, dt_hist, k, k1, nullptr);  // the forces alone: scatter_avx2 adds them
-  return bad;
 }
+
+#undef PILEBED_PARAM
 
 // One side's contribution: added into its element's sum, or put aside (its spill bit).
 PILEBED_AVX2 inline void add_or_aside(ElemForce* S, std::int32_t e, __m256d v, bool put_aside,
@@ -249,18 +345,17 @@ PILEBED_AVX2 inline void add_or_aside(ElemForce* S, std::int32_t e, __m256d v, b
   _mm256_store_pd(&S[e].fx, _mm256_add_pd(_mm256_load_pd(&S[e].fx), v));
 }
 
-// Contacts [k0, k1) into their elements' sums, in list order: side a adds (fx, fy, ta), side b (−fx, −fy, tb)
-// as one four-lane add each (the fourth lane means nothing). A pass of its own after the forces of a short
-// stretch (still in cache): in the force kernel the eight adds of a group of four came at the end of a long
-// dependency chain and cost more than the old gather. A pair apart adds its zero force, as the scalar kernel
-// skips it: the same sums (see there).
-PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
+// Contacts k0 + off[i], i < n, into their elements' sums in that order: side a adds (fx, fy, ta), side b
+// (−fx, −fy, tb), as one four-lane add each (the fourth lane means nothing).
+PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, const std::int32_t* off, std::int64_t n,
+                               std::vector<SpillEntry>* aside) {
   ElemForce* S = w.esum.data();
   const Contact* C = w.contacts.data();
   const ContactForce* F = w.cforce.data();
   const std::uint8_t* spill = w.scatter.spill.data();
   const __m256d flip_xy = _mm256_set_pd(0.0, 0.0, -0.0, -0.0);
-  for (std::int64_t k = k0; k < k1; ++k) {
+  for (std::int64_t i = 0; i < n; ++i) {
+    const std::int64_t k = k0 + off[i];
     const __m256d f = _mm256_loadu_pd(&F[k].fx);
     const __m256d fb = _mm256_xor_pd(_mm256_permute_pd(f, 0b0110), flip_xy);  // −fx, −fy, tb, ta
     add_or_aside(S, C[k].a, f, spill[k] & 1, aside);
@@ -268,18 +363,27 @@ PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, std::int64_t k1, std::
   }
 }
 
-#undef PILEBED_PARAM
-
 }  // namespace
 
+// Stretch by stretch: the geometry (and which contacts the law must see), the law, then the adds into the
+// element sums of the contacts kept, in list order (the others add zero), while the stretch is in cache. In
+// the force kernel the adds came at the end of a long dependency chain and cost more than a pass of their
+// own; the geometry apart from the law keeps each loop's chain short enough for the core to overlap groups.
 int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
   if (!vector_kernel_available()) return pair_forces_scalar(w, dt_hist, k0, k1, aside);
-  constexpr std::int64_t kStretch = 256;  // a multiple of four: only the last stretch has a scalar tail
+  Stretch st;
   int bad = 0;
   for (std::int64_t k = k0; k < k1; k += kStretch) {
-    const std::int64_t ke = std::min(k1, k + kStretch);
-    bad |= pair_forces_avx2_body(w, dt_hist, k, ke);
-    scatter_avx2(w, k, ke, aside);
+    const std::int64_t ke = std::min(k1, k + kStretch), kv = k + (ke - k) / 4 * 4;
+    bad |= geometry_avx2(w, k, (kv - k) / 4, st);
+    law_avx2(w, dt_hist, k, st);
+    if (kv < ke) bad |= pair_forces_scalar(w, dt_hist, kv, ke, nullptr);  // the tail below four: forces alone
+    scatter_avx2(w, k, st.off, st.n, aside);
+    if (kv < ke) {
+      const std::int32_t tail[3] = {static_cast<std::int32_t>(kv - k), static_cast<std::int32_t>(kv - k + 1),
+                                    static_cast<std::int32_t>(kv - k + 2)};
+      scatter_avx2(w, k, tail, ke - kv, aside);
+    }
   }
   return bad;
 }

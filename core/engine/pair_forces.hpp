@@ -6,8 +6,10 @@
 // at once: IEEE add, subtract, multiply, divide and square root round the same in a vector lane as in a
 // scalar register, no fused multiply-add is formed (-ffp-contract=off, and AVX2 alone has none), and the
 // branches of the scalar kernel (touching or apart, sticking or sliding, driven or not) become selects
-// between outcomes computed both ways. The build stays free of -march flags: the binary runs anywhere, and
-// the results do not depend on which kernel ran (test: SimdKernel.*).
+// between outcomes computed both ways. A contact apart with nothing to release, which the scalar kernel
+// passes over, the vector one leaves out of its law and its adds (the contacts kept are packed four to a
+// group). The build stays free of -march flags: the binary runs anywhere, and the results do not depend on
+// which kernel ran (test: SimdKernel.*).
 #include <cstdint>
 #include <vector>
 
