@@ -258,9 +258,6 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     __m256d FS = _mm256_loadu_pd(&c[0]->fs), DV = _mm256_loadu_pd(&c[1]->fs);
     __m256d DF = _mm256_loadu_pd(&c[2]->fs), WB = _mm256_loadu_pd(&c[3]->fs);
     transpose4(FS, DV, DF, WB);
-    __m256d FX0 = _mm256_loadu_pd(&f[0]->fx), FY0 = _mm256_loadu_pd(&f[1]->fx);
-    __m256d TA0 = _mm256_loadu_pd(&f[2]->fx), TB0 = _mm256_loadu_pd(&f[3]->fx);
-    transpose4(FX0, FY0, TA0, TB0);
 
     const __m256d nx = _mm256_load_pd(st.nx + i), ny = _mm256_load_pd(st.ny + i);
     const __m256d delta = _mm256_load_pd(st.delta + i), touch = _mm256_load_pd(st.touch + i);
@@ -303,25 +300,23 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
                                      _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(fx, vax), _mm256_mul_pd(fy, vay))));
     const __m256d wb_touch = _mm256_add_pd(WB, _mm256_mul_pd(pw, dt));
 
-    // release_contact(), where apart: a spring that held force is released, the force cleared.
-    const __m256d release = _mm256_or_pd(
-        fs_set, _mm256_or_pd(_mm256_cmp_pd(FX0, zero, _CMP_NEQ_UQ), _mm256_cmp_pd(FY0, zero, _CMP_NEQ_UQ)));
+    // release_contact(), where apart: a spring that held force is released, the force cleared. A contact
+    // kept that is apart is kept for that (its spring or force was not zero), so every lane apart releases.
     const __m256d fric_release = _mm256_blendv_pd(DF, _mm256_add_pd(DF, q_fric), fs_set);
 
-    __m256d fs_new = _mm256_blendv_pd(_mm256_andnot_pd(release, FS), s, touch);
+    __m256d fs_new = _mm256_and_pd(touch, s);
     __m256d dv_new = _mm256_blendv_pd(DV, _mm256_blendv_pd(visc_stick, visc_slide, sliding), touch);
-    __m256d df_new = _mm256_blendv_pd(_mm256_blendv_pd(DF, fric_release, release),
-                                      _mm256_blendv_pd(DF, fric_slide, sliding), touch);
+    __m256d df_new = _mm256_blendv_pd(fric_release, _mm256_blendv_pd(DF, fric_slide, sliding), touch);
     __m256d wb_new = _mm256_blendv_pd(WB, wb_touch, _mm256_and_pd(touch, _mm256_or_pd(da, db)));
     transpose4(fs_new, dv_new, df_new, wb_new);
     _mm256_storeu_pd(&c[0]->fs, fs_new);
     _mm256_storeu_pd(&c[1]->fs, dv_new);
     _mm256_storeu_pd(&c[2]->fs, df_new);
     _mm256_storeu_pd(&c[3]->fs, wb_new);
-    __m256d fx_new = _mm256_blendv_pd(_mm256_andnot_pd(release, FX0), fx, touch);
-    __m256d fy_new = _mm256_blendv_pd(_mm256_andnot_pd(release, FY0), fy, touch);
-    __m256d ta_new = _mm256_blendv_pd(_mm256_andnot_pd(release, TA0), ta, touch);
-    __m256d tb_new = _mm256_blendv_pd(_mm256_andnot_pd(release, TB0), tb, touch);
+    __m256d fx_new = _mm256_and_pd(touch, fx);
+    __m256d fy_new = _mm256_and_pd(touch, fy);
+    __m256d ta_new = _mm256_and_pd(touch, ta);
+    __m256d tb_new = _mm256_and_pd(touch, tb);
     transpose4(fx_new, fy_new, ta_new, tb_new);
     _mm256_storeu_pd(&f[0]->fx, fx_new);
     _mm256_storeu_pd(&f[1]->fx, fy_new);
