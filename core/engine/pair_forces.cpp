@@ -144,7 +144,10 @@ constexpr PackTables kPack;
 // scale at rest they are 43% of the candidates (85,382, of which 48,448 touch), on the bench bed 28%.
 // What the law reads of the two elements is kept with each (one array per field), computed here four
 // lanes at a time; `off` is the contact's offset in the stretch, in list order.
-constexpr std::int64_t kStretch = 256;  // a multiple of four: only the last stretch has a scalar tail
+// A multiple of four (only the last stretch has a scalar tail). 128 rather than 256: the buffer (11 KB) and the
+// stretch's contacts then stay in the 32 KB L1 between the two loops (0.92-0.97 of the force pass at 256 on a
+// study-scale install, 1.00 on a cure; workflows/validation/bench/packed_law.txt).
+constexpr std::int64_t kStretch = 128;
 struct alignas(32) Stretch {
   // + 4: a group's packed store writes four entries wherever the packed list ends.
   double nx[kStretch + 4], ny[kStretch + 4], delta[kStretch + 4], arm_a[kStretch + 4], arm_b[kStretch + 4];
