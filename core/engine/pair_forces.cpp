@@ -27,7 +27,7 @@ inline void scatter_scalar(ElemForce* S, const Contact& c, const ContactForce& f
 }  // namespace
 
 // Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (40 B) and forces
-// (32 B), reads two element lines and, unless `aside` is null (the forces alone), adds into two element
+// (32 B), reads two element lines and adds into two element
 // sums. A pair apart adds nothing: its force is zero, and a sum that starts at +0 is never −0 (x + y rounds
 // to −0 only where both are −0), so adding ±0 would change no bit.
 
@@ -71,7 +71,7 @@ int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k
       c.w_bnd += pw * dt_hist;
     }
     bad |= delta > ratio * std::min(ea.r, eb.r);
-    if (aside) scatter_scalar(S, c, F[k], spill[k], aside);
+    scatter_scalar(S, c, F[k], spill[k], aside);
   }
   return bad;
 }
@@ -137,6 +137,11 @@ struct PackTables {
 };
 constexpr PackTables kPack;
 
+// Contacts a stretch takes: a multiple of four (only the last stretch has a scalar tail). 128 rather than 256:
+// the buffer (11 KB) and the stretch's contacts then stay in the 32 KB L1 between the two loops (0.92-0.97 of
+// the force pass at 256 on a study-scale install, 1.00 on a cure; workflows/validation/bench/packed_law.txt).
+constexpr std::int64_t kStretch = 128;
+
 // A stretch of the list, the contacts the law must see packed to the front: those that touch, and those
 // apart whose spring or force is not yet zero (release_contact). The rest are apart with nothing to
 // release: the law would leave their history, books and zero force as they are, and their zero force
@@ -144,10 +149,6 @@ constexpr PackTables kPack;
 // scale at rest they are 43% of the candidates (85,382, of which 48,448 touch), on the bench bed 28%.
 // What the law reads of the two elements is kept with each (one array per field), computed here four
 // lanes at a time; `off` is the contact's offset in the stretch, in list order.
-// A multiple of four (only the last stretch has a scalar tail). 128 rather than 256: the buffer (11 KB) and the
-// stretch's contacts then stay in the 32 KB L1 between the two loops (0.92-0.97 of the force pass at 256 on a
-// study-scale install, 1.00 on a cure; workflows/validation/bench/packed_law.txt).
-constexpr std::int64_t kStretch = 128;
 struct alignas(32) Stretch {
   // + 4: a group's packed store writes four entries wherever the packed list ends.
   double nx[kStretch + 4], ny[kStretch + 4], delta[kStretch + 4], arm_a[kStretch + 4], arm_b[kStretch + 4];
@@ -363,10 +364,9 @@ PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, const std::int32_t* of
 
 }  // namespace
 
-// Stretch by stretch: the geometry (and which contacts the law must see), the law, then the adds into the
-// element sums of the contacts kept, in list order (the others add zero), while the stretch is in cache. In
-// the force kernel the adds came at the end of a long dependency chain and cost more than a pass of their
-// own; the geometry apart from the law keeps each loop's chain short enough for the core to overlap groups.
+// Stretch by stretch: the geometry (and which contacts the law must see), the law on those, then their adds
+// into the element sums in list order (the others add zero), while the stretch is in cache. The adds are a
+// pass of their own: at the end of the law's long dependency chain they cost more than the old gather did.
 int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
   if (!vector_kernel_available()) return pair_forces_scalar(w, dt_hist, k0, k1, aside);
   Stretch st;
@@ -375,13 +375,8 @@ int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1,
     const std::int64_t ke = std::min(k1, k + kStretch), kv = k + (ke - k) / 4 * 4;
     bad |= geometry_avx2(w, k, (kv - k) / 4, st);
     law_avx2(w, dt_hist, k, st);
-    if (kv < ke) bad |= pair_forces_scalar(w, dt_hist, kv, ke, nullptr);  // the tail below four: forces alone
     scatter_avx2(w, k, st.off, st.n, aside);
-    if (kv < ke) {
-      const std::int32_t tail[3] = {static_cast<std::int32_t>(kv - k), static_cast<std::int32_t>(kv - k + 1),
-                                    static_cast<std::int32_t>(kv - k + 2)};
-      scatter_avx2(w, k, tail, ke - kv, aside);
-    }
+    if (kv < ke) bad |= pair_forces_scalar(w, dt_hist, kv, ke, aside);  // the tail below four, adds last in the list
   }
   return bad;
 }
