@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 
 #include "core/engine/avx2.hpp"
 #include "core/engine/contact_law.hpp"
@@ -106,13 +107,11 @@ PILEBED_AVX2 inline Lanes load_elements(const ElemHot* E, const std::int32_t (&s
   __m256d a2 = _mm256_load_pd(&E[s[2]].x), a3 = _mm256_load_pd(&E[s[3]].x);
   transpose4(a0, a1, a2, a3);
   L.x = a0; L.y = a1; L.vx = a2; L.vy = a3;
-  // w and r are the line's fifth and sixth doubles: two 128-bit loads per pair of lanes.
-  const __m256d h01 = _mm256_set_m128d(_mm_load_pd(&E[s[1]].w), _mm_load_pd(&E[s[0]].w));  // w0 r0 w1 r1
-  const __m256d h23 = _mm256_set_m128d(_mm_load_pd(&E[s[3]].w), _mm_load_pd(&E[s[2]].w));  // w2 r2 w3 r3
-  const __m256d lo = _mm256_permute2f128_pd(h01, h23, 0x20);  // w0 r0 w2 r2
-  const __m256d hi = _mm256_permute2f128_pd(h01, h23, 0x31);  // w1 r1 w3 r3
-  L.w = _mm256_unpacklo_pd(lo, hi);  // w0 w1 w2 w3
-  L.r = _mm256_unpackhi_pd(lo, hi);  // r0 r1 r2 r3
+  // w and r are the line's fifth and sixth doubles: a 128-bit load each, lanes 0 and 2, 1 and 3 paired.
+  const __m256d h02 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_load_pd(&E[s[0]].w)), _mm_load_pd(&E[s[2]].w), 1);  // w0 r0 w2 r2
+  const __m256d h13 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_load_pd(&E[s[1]].w)), _mm_load_pd(&E[s[3]].w), 1);  // w1 r1 w3 r3
+  L.w = _mm256_unpacklo_pd(h02, h13);  // w0 w1 w2 w3
+  L.r = _mm256_unpackhi_pd(h02, h13);  // r0 r1 r2 r3
   return L;
 }
 
@@ -148,11 +147,13 @@ constexpr std::int64_t kStretch = 128;
 // adds nothing to a sum (see the scalar kernel), so neither the law nor the adds visit them. On the study
 // scale at rest they are 43% of the candidates (85,382, of which 48,448 touch), on the bench bed 28%.
 // What the law reads of the two elements is kept with each (one array per field), computed here four
-// lanes at a time; `off` is the contact's offset in the stretch, in list order.
+// lanes at a time: the normal, the overlap, the arms and the relative velocity of the contact points (the
+// points' own velocities, which only a driven side's power needs, the law computes again where a lane is
+// driven); `off` is the contact's offset in the stretch, in list order.
 struct alignas(32) Stretch {
   // + 4: a group's packed store writes four entries wherever the packed list ends.
   double nx[kStretch + 4], ny[kStretch + 4], delta[kStretch + 4], arm_a[kStretch + 4], arm_b[kStretch + 4];
-  double vax[kStretch + 4], vay[kStretch + 4], vbx[kStretch + 4], vby[kStretch + 4], touch[kStretch + 4];
+  double vrx[kStretch + 4], vry[kStretch + 4], touch[kStretch + 4];
   std::int32_t off[kStretch + 4];
   std::int64_t n = 0;  // contacts kept
 };
@@ -168,7 +169,7 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
   const Contact* C = w.contacts.data();
   const ContactForce* F = w.cforce.data();
   const ElemHot* E = w.el.data();
-  const __m256d half = _mm256_set1_pd(0.5), one = _mm256_set1_pd(1.0), zero = _mm256_setzero_pd();
+  const __m256d half = _mm256_set1_pd(0.5), one = _mm256_set1_pd(1.0);
   const __m256d ratio = _mm256_set1_pd(w.params.max_overlap_ratio);
   const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 0, 0, 0, 0);
   int bad = 0;
@@ -193,12 +194,17 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
     const __m256d wra = _mm256_mul_pd(A.w, arm_a), wrb = _mm256_mul_pd(B.w, arm_b);
     const __m256d over = _mm256_cmp_pd(delta, _mm256_mul_pd(ratio, _mm256_min_pd(B.r, A.r)), _CMP_GT_OQ);
     bad |= _mm256_movemask_pd(_mm256_and_pd(touch, over)) != 0;
-    // Kept: touching, or a spring or a force to release (fs, fx or fy not zero).
-    const __m256d fs = _mm256_set_pd(c[3].fs, c[2].fs, c[1].fs, c[0].fs);
-    const int fxy01 = _mm256_movemask_pd(_mm256_cmp_pd(_mm256_loadu2_m128d(&f[1].fx, &f[0].fx), zero, _CMP_NEQ_UQ));
-    const int fxy23 = _mm256_movemask_pd(_mm256_cmp_pd(_mm256_loadu2_m128d(&f[3].fx, &f[2].fx), zero, _CMP_NEQ_UQ));
-    const int held = _mm256_movemask_pd(_mm256_cmp_pd(fs, zero, _CMP_NEQ_UQ)) | ((fxy01 | fxy01 >> 1) & 1) |
-                     ((fxy01 >> 1 | fxy01 >> 2) & 2) | ((fxy23 | fxy23 >> 1) & 1) << 2 | ((fxy23 >> 1 | fxy23 >> 2) & 2) << 2;
+    // Kept: touching, or a spring or a force to release (fs, fx or fy not zero). The test is made on the
+    // bits, in the integer units, which the vector units' shuffles leave free: a double is ±0 exactly
+    // where its bits shifted left by one are all zero (a NaN is not zero, as with != 0).
+    int held = 0;
+    for (int l = 0; l < 4; ++l) {
+      std::uint64_t s_bits, x_bits, y_bits;
+      std::memcpy(&s_bits, &c[l].fs, 8);
+      std::memcpy(&x_bits, &f[l].fx, 8);
+      std::memcpy(&y_bits, &f[l].fy, 8);
+      held |= static_cast<int>(((s_bits | x_bits | y_bits) << 1) != 0) << l;
+    }
     const int keep = _mm256_movemask_pd(touch) | held;
     if (keep == 0) continue;
     const __m256i pd = _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.dbl[keep]));
@@ -207,10 +213,10 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
     put_packed(st.delta + n, delta, pd);
     put_packed(st.arm_a + n, arm_a, pd);
     put_packed(st.arm_b + n, arm_b, pd);
-    put_packed(st.vax + n, _mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), pd);
-    put_packed(st.vay + n, _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx)), pd);
-    put_packed(st.vbx + n, _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), pd);
-    put_packed(st.vby + n, _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx)), pd);
+    const __m256d vax = _mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), vay = _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx));
+    const __m256d vbx = _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), vby = _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx));
+    put_packed(st.vrx + n, _mm256_sub_pd(vbx, vax), pd);
+    put_packed(st.vry + n, _mm256_sub_pd(vby, vay), pd);
     put_packed(st.touch + n, touch, pd);
     const __m256i off = _mm256_add_epi32(lane, _mm256_set1_epi32(static_cast<std::int32_t>(4 * q)));
     const __m256i pi = _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.i32[keep]));
@@ -220,7 +226,7 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
   // The last group of the law takes four: its missing lanes repeat the last contact kept, which the law then
   // computes from the same inputs and stores, with the same values, more than once.
   for (std::int64_t i = n; n > 0 && i % 4 != 0; ++i) {
-    for (double* a : {st.nx, st.ny, st.delta, st.arm_a, st.arm_b, st.vax, st.vay, st.vbx, st.vby, st.touch}) a[i] = a[n - 1];
+    for (double* a : {st.nx, st.ny, st.delta, st.arm_a, st.arm_b, st.vrx, st.vry, st.touch}) a[i] = a[n - 1];
     st.off[i] = st.off[n - 1];
   }
   st.n = n;
@@ -235,6 +241,7 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
 // The contact law on the contacts st keeps (from k0): apply_contact_law where touching, release_contact
 // where apart, as pair_forces_scalar does, term for term, four at a time.
 PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stretch& st) {
+  const ElemHot* E = w.el.data();
   Contact* C = w.contacts.data();
   ContactForce* F = w.cforce.data();
   const ContactParams* PT = w.pair_table.data();
@@ -265,9 +272,7 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
 
     const __m256d nx = _mm256_load_pd(st.nx + i), ny = _mm256_load_pd(st.ny + i);
     const __m256d delta = _mm256_load_pd(st.delta + i), touch = _mm256_load_pd(st.touch + i);
-    const __m256d vax = _mm256_load_pd(st.vax + i), vay = _mm256_load_pd(st.vay + i);
-    const __m256d vbx = _mm256_load_pd(st.vbx + i), vby = _mm256_load_pd(st.vby + i);
-    const __m256d vrx = _mm256_sub_pd(vbx, vax), vry = _mm256_sub_pd(vby, vay);
+    const __m256d vrx = _mm256_load_pd(st.vrx + i), vry = _mm256_load_pd(st.vry + i);
 
     // apply_contact_law, term for term.
     const __m256d ddot = _mm256_xor_pd(_mm256_add_pd(_mm256_mul_pd(vrx, nx), _mm256_mul_pd(vry, ny)), sign);
@@ -300,9 +305,21 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     const __m256d fric_slide = _mm256_add_pd(DF, _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(ft, vt), dt), q_fric));
     const __m256d ta = _mm256_mul_pd(_mm256_load_pd(st.arm_a + i), ft);
     const __m256d tb = _mm256_mul_pd(_mm256_load_pd(st.arm_b + i), ft);
-    const __m256d pw = _mm256_sub_pd(_mm256_and_pd(db, _mm256_add_pd(_mm256_mul_pd(fx, vbx), _mm256_mul_pd(fy, vby))),
-                                     _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(fx, vax), _mm256_mul_pd(fy, vay))));
-    const __m256d wb_touch = _mm256_add_pd(WB, _mm256_mul_pd(pw, dt));
+    // A driven side's power (the pile's contacts only): its contact point's velocity, computed again from the
+    // element lines as the geometry computed it, term for term.
+    __m256d wb_touch = WB;
+    if (_mm256_movemask_pd(_mm256_or_pd(da, db)) != 0) [[unlikely]] {
+      const std::int32_t sa[4] = {c[0]->a, c[1]->a, c[2]->a, c[3]->a};
+      const std::int32_t sb[4] = {c[0]->b, c[1]->b, c[2]->b, c[3]->b};
+      const Lanes A = load_elements(E, sa), B = load_elements(E, sb);
+      const __m256d wra = _mm256_mul_pd(A.w, _mm256_load_pd(st.arm_a + i));
+      const __m256d wrb = _mm256_mul_pd(B.w, _mm256_load_pd(st.arm_b + i));
+      const __m256d vax = _mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), vay = _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx));
+      const __m256d vbx = _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), vby = _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx));
+      const __m256d pw = _mm256_sub_pd(_mm256_and_pd(db, _mm256_add_pd(_mm256_mul_pd(fx, vbx), _mm256_mul_pd(fy, vby))),
+                                       _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(fx, vax), _mm256_mul_pd(fy, vay))));
+      wb_touch = _mm256_add_pd(WB, _mm256_mul_pd(pw, dt));
+    }
 
     // release_contact(), where apart: a spring that held force is released, the force cleared. A contact
     // kept that is apart is kept for that (its spring or force was not zero), so every lane apart releases.
