@@ -74,9 +74,10 @@ test-sanitize: deps $(SAN_BUILD)/CMakeCache.txt
 	cd $(SAN_BUILD) && $(SAN_ENV) OMP_WAIT_POLICY=passive ctest --output-on-failure -j $(JOBS)
 
 # Discs and clumps on 1 and 2 threads, BENCH_REPEATS runs each (median, min and max), LAMMPS in the same
-# command, and the scalar force kernel beside the vector one (the same bits, their ratio); a final state that
-# differs between thread counts, repeats or kernels stops it.
-BENCH_REPEATS ?= 3
+# command, each of its runs right after pilebed's on as many processes (the ratios: medians of these pairs,
+# which share the machine's drift), and the scalar force kernel beside the vector one (the same bits, their
+# ratio); a final state that differs between thread counts, repeats or kernels stops it.
+BENCH_REPEATS ?= 5
 bench: build
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --threads 1 2 --repeats $(BENCH_REPEATS) --compare-lammps --scalar-too
 	$(BUILD)/pilebed-bench --bed $(BENCH_BED) --steps $(BENCH_STEPS) --threads 1 2 --repeats $(BENCH_REPEATS) --compare-lammps --scalar-too --clumps

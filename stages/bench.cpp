@@ -1,6 +1,7 @@
 // pilebed-bench: element-steps per second on the shared benchmark bed, beside
 // the LAMMPS baseline run in the same command (machines are shared and noisy:
-// only the ratio means something).
+// only the ratio means something, and only between runs seconds apart: the
+// runs are interleaved, each ratio taken within a repeat, their median printed).
 #include <omp.h>
 
 #include <CLI/CLI.hpp>
@@ -12,6 +13,7 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <algorithm>
 #include <numeric>
 #include <regex>
 
@@ -93,11 +95,15 @@ struct Setting {
   int repeats = 1;
 };
 
-// One thread count, `repeats` times: prints its line (median, min, max, final state) and the phase split of
-// the median run; returns the median rate and the final state (throws when a repeat ends in another state).
-std::pair<double, std::string> time_threads(const Setting& s, int t) {
-  std::vector<Run> runs;
-  for (int k = 0; k < s.repeats; ++k) runs.push_back(run_once(s.bed, s.opt, s.steps, t));
+// The median of xs and where it sits: (median, min, max).
+std::array<double, 3> spread(std::vector<double> xs) {
+  std::sort(xs.begin(), xs.end());
+  return {xs[xs.size() / 2], xs.front(), xs.back()};
+}
+
+// One thread count's runs: prints its line (median, min, max, final state) and the phase split of the median
+// run; returns the final state (throws when a repeat ends in another state).
+std::string report_threads(const Setting& s, int t, const std::vector<Run>& runs) {
   std::vector<double> r;
   for (const Run& x : runs) {
     r.push_back(static_cast<double>(x.elements) * s.steps / x.seconds);
@@ -110,45 +116,76 @@ std::pair<double, std::string> time_threads(const Setting& s, int t) {
   std::iota(order.begin(), order.end(), 0);
   std::sort(order.begin(), order.end(), [&](std::size_t i, std::size_t j) { return r[i] < r[j]; });
   const std::size_t mid = order[order.size() / 2];
-  const double med = r[mid];
   const Run& m = runs[mid];
   std::printf("pilebed %s threads=%d kernel=%s steps=%ld elements=%zu bodies=%zu contacts=%zu rebuilds=%ld "
-              "element_steps_per_s=%.4g (min %.4g, max %.4g over %d) state=%s\n",
+              "element_steps_per_s=%.4g (min %.4g, max %.4g over %zu) state=%s\n",
               s.opt.clumps ? "clumps" : "discs", t, vector_kernel_enabled() ? "avx2" : "scalar", s.steps, m.elements,
-              m.bodies, m.contacts, m.rebuilds, med,
-              r[order.front()], r[order.back()], s.repeats, m.state.c_str());
+              m.bodies, m.contacts, m.rebuilds, r[mid], r[order.front()], r[order.back()], runs.size(), m.state.c_str());
   const StepTimes& T = m.times;
   const double tot = T.neighbour + T.forces + T.integrate + T.guards;
   if (tot > 0)
     std::printf("  phases (median run): forces %.0f%%, gather + kick + drift %.0f%%, neighbour list %.0f%%, guards %.0f%%\n",
                 100 * T.forces / tot, 100 * T.integrate / tot, 100 * T.neighbour / tot, 100 * T.guards / tot);
   std::fflush(stdout);
-  return {med, m.state};
+  return m.state;
 }
 
-// The LAMMPS baseline on as many processes as each thread count, `repeats` times, and the ratios.
-void compare_with_lammps(const Setting& s, const std::vector<std::pair<int, double>>& rates, std::string script) {
+double rate_of(const Setting& s, const Run& r) { return static_cast<double>(r.elements) * s.steps / r.seconds; }
+
+// Where the LAMMPS baseline can run: its script, or empty (with the reason printed).
+std::string lammps_script_or_none(const Setting& s, std::string script) {
   if (std::system("command -v lmp >/dev/null 2>&1") != 0) {
     std::printf("lammps: not installed (apt-get install -y lammps); no ratio\n");
-    return;
+    return "";
   }
   if (script.empty()) script = (std::filesystem::path(s.bed).parent_path() / "lammps_baseline.sh").string();
   if (!std::filesystem::exists(script)) {
     std::printf("lammps: baseline script %s not found; no ratio\n", script.c_str());
-    return;
+    return "";
   }
-  for (auto [t, rate] : rates) {
-    std::vector<double> lr;
-    for (int k = 0; k < s.repeats; ++k)
-      if (const double x = run_lammps(script, s.steps, t); x > 0) lr.push_back(x);
-    if (lr.empty()) continue;
-    std::sort(lr.begin(), lr.end());
-    const double med = lr[lr.size() / 2];
+  return script;
+}
+
+// The runs of one command, interleaved: repeat by repeat, each thread count, each followed by LAMMPS on as
+// many processes. The machine's speed drifts by tens of percent over minutes; a ratio of two runs seconds
+// apart shares most of that drift, where one of medians taken minutes apart does not. So the ratios printed
+// are the medians of the ratios of the runs paired within a repeat (their min and max beside them).
+struct Series {
+  std::vector<std::vector<Run>> runs;         // [thread count][repeat]
+  std::vector<std::vector<double>> lammps;    // [thread count][repeat], empty without the baseline
+};
+Series run_interleaved(const Setting& s, const std::vector<int>& threads, const std::string& script) {
+  Series out;
+  out.runs.resize(threads.size());
+  out.lammps.resize(threads.size());
+  for (int k = 0; k < s.repeats; ++k)
+    for (std::size_t i = 0; i < threads.size(); ++i) {
+      out.runs[i].push_back(run_once(s.bed, s.opt, s.steps, threads[i]));
+      if (!script.empty()) {
+        const double x = run_lammps(script, s.steps, threads[i]);
+        if (x <= 0) throw Error("the LAMMPS baseline (" + script + ") printed no rate");
+        out.lammps[i].push_back(x);
+      }
+    }
+  return out;
+}
+
+void print_lammps(const Setting& s, const std::vector<int>& threads, const Series& S) {
+  for (std::size_t i = 0; i < threads.size(); ++i) {
+    const int t = threads[i];
+    const auto l = spread(S.lammps[i]);
     std::printf("lammps discs ranks=%d steps=%ld element_steps_per_s=%.4g (min %.4g, max %.4g over %zu)\n", t, s.steps,
-                med, lr.front(), lr.back(), lr.size());
-    std::printf("ratio pilebed/lammps at %d %s: %.3f (pilebed %s %.4g, lammps discs %.4g element_steps_per_s%s)\n", t,
-                t == 1 ? "process" : "processes", rate / med, s.opt.clumps ? "clumps" : "discs", rate, med,
-                s.opt.clumps ? "; per element, against LAMMPS's disc bed" : "");
+                l[0], l[1], l[2], S.lammps[i].size());
+    std::vector<double> paired, mine;
+    for (std::size_t k = 0; k < S.lammps[i].size(); ++k) {
+      mine.push_back(rate_of(s, S.runs[i][k]));
+      paired.push_back(mine.back() / S.lammps[i][k]);
+    }
+    const auto q = spread(paired);
+    std::printf("ratio pilebed/lammps at %d %s: %.3f (min %.3f, max %.3f: each run over the LAMMPS run right after it, "
+                "over %zu; medians pilebed %s %.4g, lammps discs %.4g element_steps_per_s%s)\n",
+                t, t == 1 ? "process" : "processes", q[0], q[1], q[2], paired.size(), s.opt.clumps ? "clumps" : "discs",
+                spread(mine)[0], l[0], s.opt.clumps ? "; per element, against LAMMPS's disc bed" : "");
   }
 }
 
@@ -165,42 +202,51 @@ int main(int argc, char** argv) {
   app.add_option("--bed", s.bed, "bed CSV (x,y,r,vx,vy,omega)")->capture_default_str();
   app.add_option("--steps", s.steps, "steps to time")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--threads", threads, "thread counts to time (e.g. 1 2)")->capture_default_str();
-  app.add_option("--repeats", s.repeats, "runs per setting; the median is printed")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--repeats", s.repeats, "runs per setting, repeat by repeat across the thread counts (and LAMMPS); medians printed")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--clumps", s.opt.clumps, "pair touching discs into ≈23,500 two-disc clumps");
-  app.add_flag("--compare-lammps", compare, "also run the LAMMPS baseline (if lmp is installed) and print ratios");
+  app.add_flag("--compare-lammps", compare, "also run the LAMMPS baseline (if lmp is installed) right after each run, and print the median of the paired ratios");
   app.add_flag("--scalar-too", scalar_too,
                "also time the first thread count with the scalar kernels (forces and body pass), check the same bits and print the ratio");
   app.add_option("--lammps-script", lammps_script, "baseline script (default: lammps_baseline.sh beside the bed)");
   app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
   if (const int rc = pilebed::parse_stage_cli(app, argc, argv); rc >= 0) return rc;
   try {
-    std::vector<std::pair<int, double>> rates;
+    const std::string script = compare ? lammps_script_or_none(s, lammps_script) : "";
+    const Series S = run_interleaved(s, threads, script);
     std::string state0;
-    for (int t : threads) {
-      const auto [rate, state] = time_threads(s, t);
+    for (std::size_t i = 0; i < threads.size(); ++i) {
+      const std::string state = report_threads(s, threads[i], S.runs[i]);
       if (state0.empty()) state0 = state;
       if (state != state0)
-        throw Error(std::to_string(t) + " thread(s) ended in another state (" + state + ") than " +
+        throw Error(std::to_string(threads[i]) + " thread(s) ended in another state (" + state + ") than " +
                     std::to_string(threads.front()) + " (" + state0 + "): the bits depend on the thread count");
-      rates.emplace_back(t, rate);
     }
-    if (threads.size() > 1) std::printf("bits: the same final state on every thread count (%s)\n", state0.c_str());
-    if (rates.size() > 1)
-      std::printf("speedup %d->%d threads: %.3f\n", rates.front().first, rates.back().first,
-                  rates.back().second / rates.front().second);
+    if (threads.size() > 1) {
+      std::printf("bits: the same final state on every thread count (%s)\n", state0.c_str());
+      std::vector<double> sp;
+      for (int k = 0; k < s.repeats; ++k) sp.push_back(rate_of(s, S.runs.back()[k]) / rate_of(s, S.runs.front()[k]));
+      const auto q = spread(sp);
+      std::printf("speedup %d->%d threads: %.3f (min %.3f, max %.3f: the runs of one repeat paired, over %d)\n",
+                  threads.front(), threads.back(), q[0], q[1], q[2], s.repeats);
+    }
     if (scalar_too && vector_kernel_enabled()) {
       set_vector_kernel(false);
-      const auto [rate, state] = time_threads(s, threads.front());
+      std::vector<Run> sr;
+      for (int k = 0; k < s.repeats; ++k) sr.push_back(run_once(s.bed, s.opt, s.steps, threads.front()));
+      const std::string state = report_threads(s, threads.front(), sr);
       set_vector_kernel(true);
       if (state != state0)
         throw Error("the scalar kernel ended in another state (" + state + ") than the vector kernel (" + state0 +
                     "): the kernels differ in their bits");
+      std::vector<double> v, sc;
+      for (const Run& x : S.runs.front()) v.push_back(rate_of(s, x));
+      for (const Run& x : sr) sc.push_back(rate_of(s, x));
       std::printf("kernel avx2/scalar at %d thread(s): %.3f (the same final state, %s)\n", threads.front(),
-                  rates.front().second / rate, state.c_str());
+                  spread(v)[0] / spread(sc)[0], state.c_str());
     } else if (scalar_too) {
       std::printf("kernel: this CPU has no AVX2, only the scalar kernel runs\n");
     }
-    if (compare) compare_with_lammps(s, rates, lammps_script);
+    if (!script.empty()) print_lammps(s, threads, S);
   } catch (const Error& e) {
     std::cerr << "pilebed-bench: " << e.what() << "\n";
     return kExitInput;
