@@ -184,42 +184,41 @@ inline bool uniform_elements(const BodyPass& P, std::int64_t b, int n) {
 struct Force4 {
   __m256d fx, fy, tq;
 };
-// Elements [e, e + 4) in lanes: their sums (read and cleared) and their moments et + (rx·ey − ry·ex) about the
-// centroids (bx, by) given per lane, as gather_body computes them.
+// Elements e[0..3] in lanes, any four: their sums (read and cleared) and their moments et + (rx·ey − ry·ex)
+// about the centroids (bx, by) given per lane, as gather_body computes them.
 struct Sums4 {
   __m256d ex, ey, m;
 };
-PILEBED_AVX2 inline Sums4 sums4(const BodyPass& P, int e, __m256d bx, __m256d by) {
-  __m256d s0 = _mm256_load_pd(&P.S[e].fx), s1 = _mm256_load_pd(&P.S[e + 1].fx);
-  __m256d s2 = _mm256_load_pd(&P.S[e + 2].fx), s3 = _mm256_load_pd(&P.S[e + 3].fx);
+PILEBED_AVX2 inline Sums4 sums4(const BodyPass& P, const int (&e)[4], __m256d bx, __m256d by) {
+  __m256d s0 = _mm256_load_pd(&P.S[e[0]].fx), s1 = _mm256_load_pd(&P.S[e[1]].fx);
+  __m256d s2 = _mm256_load_pd(&P.S[e[2]].fx), s3 = _mm256_load_pd(&P.S[e[3]].fx);
   const __m256d zero = _mm256_setzero_pd();
-  for (int i = 0; i < 4; ++i) _mm256_store_pd(&P.S[e + i].fx, zero);
+  for (int i = 0; i < 4; ++i) _mm256_store_pd(&P.S[e[i]].fx, zero);
   transpose4(s0, s1, s2, s3);  // ex, ey, et, (nothing)
-  const __m256d p01 = _mm256_set_m128d(_mm_load_pd(&P.el[e + 1].x), _mm_load_pd(&P.el[e].x));      // x0 y0 x1 y1
-  const __m256d p23 = _mm256_set_m128d(_mm_load_pd(&P.el[e + 3].x), _mm_load_pd(&P.el[e + 2].x));  // x2 y2 x3 y3
-  const __m256d lo = _mm256_permute2f128_pd(p01, p23, 0x20), hi = _mm256_permute2f128_pd(p01, p23, 0x31);
-  const __m256d rx = _mm256_sub_pd(_mm256_unpacklo_pd(lo, hi), bx), ry = _mm256_sub_pd(_mm256_unpackhi_pd(lo, hi), by);
+  // x y of lanes 0 and 2, 1 and 3: a 128-bit load each, paired by an insert, then two unpacks.
+  const __m256d p02 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_load_pd(&P.el[e[0]].x)), _mm_load_pd(&P.el[e[2]].x), 1);
+  const __m256d p13 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_load_pd(&P.el[e[1]].x)), _mm_load_pd(&P.el[e[3]].x), 1);
+  const __m256d rx = _mm256_sub_pd(_mm256_unpacklo_pd(p02, p13), bx), ry = _mm256_sub_pd(_mm256_unpackhi_pd(p02, p13), by);
   return {s0, s1, _mm256_add_pd(s2, _mm256_sub_pd(_mm256_mul_pd(rx, s1), _mm256_mul_pd(ry, s0)))};
 }
 
 // Bodies of one element each, four in lanes: fx = 0 + ex, fy = 0 + ey, tq = 0 + m, gather_body's sums.
-// Bodies of two, lanes (b0 e0, b0 e1, b1 e0, b1 e1) and (b2 e0, …): fx = (0 + ex0) + ex1, and so on.
+// Bodies of two: the first elements of the four in lanes, then the second ones, the bodies' centroids in the
+// same lanes: fx = (0 + ex0) + ex1, and so on.
 PILEBED_AVX2 inline Force4 gather4(const BodyPass& P, std::int64_t b) {
   const __m256d zero = _mm256_setzero_pd();
+  const __m256d bx = _mm256_loadu_pd(P.x + b), by = _mm256_loadu_pd(P.y + b);
+  const int e = P.e0[b];
   Force4 F;
   if (uniform_elements(P, b, 1)) {
-    const Sums4 S = sums4(P, P.e0[b], _mm256_loadu_pd(P.x + b), _mm256_loadu_pd(P.y + b));
+    const int one[4] = {e, e + 1, e + 2, e + 3};
+    const Sums4 S = sums4(P, one, bx, by);
     F = {_mm256_add_pd(zero, S.ex), _mm256_add_pd(zero, S.ey), _mm256_add_pd(zero, S.m)};
   } else if (uniform_elements(P, b, 2)) {
-    const __m256d bx = _mm256_loadu_pd(P.x + b), by = _mm256_loadu_pd(P.y + b);
-    const Sums4 A = sums4(P, P.e0[b], _mm256_permute4x64_pd(bx, 0x50), _mm256_permute4x64_pd(by, 0x50));
-    const Sums4 B = sums4(P, P.e0[b] + 4, _mm256_permute4x64_pd(bx, 0xFA), _mm256_permute4x64_pd(by, 0xFA));
-    // First elements (b0 e0, b1 e0, b2 e0, b3 e0) and second ones, from the two element layouts.
-    auto first = [](__m256d a, __m256d c) PILEBED_AVX2 { return _mm256_permute4x64_pd(_mm256_unpacklo_pd(a, c), 0xD8); };
-    auto second = [](__m256d a, __m256d c) PILEBED_AVX2 { return _mm256_permute4x64_pd(_mm256_unpackhi_pd(a, c), 0xD8); };
-    F = {_mm256_add_pd(_mm256_add_pd(zero, first(A.ex, B.ex)), second(A.ex, B.ex)),
-         _mm256_add_pd(_mm256_add_pd(zero, first(A.ey, B.ey)), second(A.ey, B.ey)),
-         _mm256_add_pd(_mm256_add_pd(zero, first(A.m, B.m)), second(A.m, B.m))};
+    const int first[4] = {e, e + 2, e + 4, e + 6}, second[4] = {e + 1, e + 3, e + 5, e + 7};
+    const Sums4 A = sums4(P, first, bx, by), B = sums4(P, second, bx, by);
+    F = {_mm256_add_pd(_mm256_add_pd(zero, A.ex), B.ex), _mm256_add_pd(_mm256_add_pd(zero, A.ey), B.ey),
+         _mm256_add_pd(_mm256_add_pd(zero, A.m), B.m)};
   } else {
     alignas(32) double g[3][4];
     for (int i = 0; i < 4; ++i) gather_body(P, b + i, g[0][i], g[1][i], g[2][i]);
