@@ -7,13 +7,13 @@
 #include <CLI/CLI.hpp>
 
 #include "stages/common/stage_cli.hpp"
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <memory>
-#include <algorithm>
 #include <numeric>
 #include <regex>
 
@@ -101,12 +101,18 @@ std::array<double, 3> spread(std::vector<double> xs) {
   return {xs[xs.size() / 2], xs.front(), xs.back()};
 }
 
+// Element-steps per second of each run.
+std::vector<double> rates_of(const Setting& s, const std::vector<Run>& runs) {
+  std::vector<double> r;
+  for (const Run& x : runs) r.push_back(static_cast<double>(x.elements) * s.steps / x.seconds);
+  return r;
+}
+
 // One thread count's runs: prints its line (median, min, max, final state) and the phase split of the median
 // run; returns the final state (throws when a repeat ends in another state).
 std::string report_threads(const Setting& s, int t, const std::vector<Run>& runs) {
-  std::vector<double> r;
+  const std::vector<double> r = rates_of(s, runs);
   for (const Run& x : runs) {
-    r.push_back(static_cast<double>(x.elements) * s.steps / x.seconds);
     if (x.state != runs.front().state)
       throw Error("repeat " + std::to_string(&x - runs.data()) + " on " + std::to_string(t) +
                   " thread(s) ended in another state (" + x.state + ", the first " + runs.front().state +
@@ -129,8 +135,6 @@ std::string report_threads(const Setting& s, int t, const std::vector<Run>& runs
   std::fflush(stdout);
   return m.state;
 }
-
-double rate_of(const Setting& s, const Run& r) { return static_cast<double>(r.elements) * s.steps / r.seconds; }
 
 // Where the LAMMPS baseline can run: its script, or empty (with the reason printed).
 std::string lammps_script_or_none(const Setting& s, std::string script) {
@@ -176,11 +180,9 @@ void print_lammps(const Setting& s, const std::vector<int>& threads, const Serie
     const auto l = spread(S.lammps[i]);
     std::printf("lammps discs ranks=%d steps=%ld element_steps_per_s=%.4g (min %.4g, max %.4g over %zu)\n", t, s.steps,
                 l[0], l[1], l[2], S.lammps[i].size());
-    std::vector<double> paired, mine;
-    for (std::size_t k = 0; k < S.lammps[i].size(); ++k) {
-      mine.push_back(rate_of(s, S.runs[i][k]));
-      paired.push_back(mine.back() / S.lammps[i][k]);
-    }
+    const std::vector<double> mine = rates_of(s, S.runs[i]);
+    std::vector<double> paired;
+    for (std::size_t k = 0; k < S.lammps[i].size(); ++k) paired.push_back(mine[k] / S.lammps[i][k]);
     const auto q = spread(paired);
     std::printf("ratio pilebed/lammps at %d %s: %.3f (min %.3f, max %.3f: each run over the LAMMPS run right after it, "
                 "over %zu; medians pilebed %s %.4g, lammps discs %.4g element_steps_per_s%s)\n",
@@ -223,8 +225,9 @@ int main(int argc, char** argv) {
     }
     if (threads.size() > 1) {
       std::printf("bits: the same final state on every thread count (%s)\n", state0.c_str());
+      const std::vector<double> one = rates_of(s, S.runs.front()), last = rates_of(s, S.runs.back());
       std::vector<double> sp;
-      for (int k = 0; k < s.repeats; ++k) sp.push_back(rate_of(s, S.runs.back()[k]) / rate_of(s, S.runs.front()[k]));
+      for (int k = 0; k < s.repeats; ++k) sp.push_back(last[k] / one[k]);
       const auto q = spread(sp);
       std::printf("speedup %d->%d threads: %.3f (min %.3f, max %.3f: the runs of one repeat paired, over %d)\n",
                   threads.front(), threads.back(), q[0], q[1], q[2], s.repeats);
@@ -238,11 +241,8 @@ int main(int argc, char** argv) {
       if (state != state0)
         throw Error("the scalar kernel ended in another state (" + state + ") than the vector kernel (" + state0 +
                     "): the kernels differ in their bits");
-      std::vector<double> v, sc;
-      for (const Run& x : S.runs.front()) v.push_back(rate_of(s, x));
-      for (const Run& x : sr) sc.push_back(rate_of(s, x));
       std::printf("kernel avx2/scalar at %d thread(s): %.3f (the same final state, %s)\n", threads.front(),
-                  spread(v)[0] / spread(sc)[0], state.c_str());
+                  spread(rates_of(s, S.runs.front()))[0] / spread(rates_of(s, sr))[0], state.c_str());
     } else if (scalar_too) {
       std::printf("kernel: this CPU has no AVX2, only the scalar kernel runs\n");
     }

@@ -115,6 +115,18 @@ PILEBED_AVX2 inline Lanes load_elements(const ElemHot* E, const std::int32_t (&s
   return L;
 }
 
+// The contact points' velocities of four pairs, v + ω × r with r = +arm_a n for a and −arm_b n for b, as the
+// scalar kernel computes them: the geometry's, and the law's where a lane is driven.
+struct PointVelocities {
+  __m256d vax, vay, vbx, vby;
+};
+PILEBED_AVX2 inline PointVelocities point_velocities(const Lanes& A, const Lanes& B, __m256d arm_a, __m256d arm_b,
+                                                     __m256d nx, __m256d ny) {
+  const __m256d wra = _mm256_mul_pd(A.w, arm_a), wrb = _mm256_mul_pd(B.w, arm_b);
+  return {_mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx)),
+          _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx))};
+}
+
 // The lanes of a group that a stretch keeps (bit l: lane l), packed to the front: for each of the 16 masks, the
 // 32-bit source lanes of _mm256_permutevar8x32 that move the kept doubles (two 32-bit lanes each) or the
 // kept 32-bit offsets (lanes 0–3) forward in order.
@@ -191,7 +203,6 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
     const __m256d delta = _mm256_sub_pd(rs, d);
     const __m256d arm_a = _mm256_sub_pd(A.r, _mm256_mul_pd(half, delta));
     const __m256d arm_b = _mm256_sub_pd(B.r, _mm256_mul_pd(half, delta));
-    const __m256d wra = _mm256_mul_pd(A.w, arm_a), wrb = _mm256_mul_pd(B.w, arm_b);
     const __m256d over = _mm256_cmp_pd(delta, _mm256_mul_pd(ratio, _mm256_min_pd(B.r, A.r)), _CMP_GT_OQ);
     bad |= _mm256_movemask_pd(_mm256_and_pd(touch, over)) != 0;
     // Kept: touching, or a spring or a force to release (fs, fx or fy not zero). The test is made on the
@@ -213,10 +224,9 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
     put_packed(st.delta + n, delta, pd);
     put_packed(st.arm_a + n, arm_a, pd);
     put_packed(st.arm_b + n, arm_b, pd);
-    const __m256d vax = _mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), vay = _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx));
-    const __m256d vbx = _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), vby = _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx));
-    put_packed(st.vrx + n, _mm256_sub_pd(vbx, vax), pd);
-    put_packed(st.vry + n, _mm256_sub_pd(vby, vay), pd);
+    const PointVelocities v = point_velocities(A, B, arm_a, arm_b, nx, ny);
+    put_packed(st.vrx + n, _mm256_sub_pd(v.vbx, v.vax), pd);
+    put_packed(st.vry + n, _mm256_sub_pd(v.vby, v.vay), pd);
     put_packed(st.touch + n, touch, pd);
     const __m256i off = _mm256_add_epi32(lane, _mm256_set1_epi32(static_cast<std::int32_t>(4 * q)));
     const __m256i pi = _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.i32[keep]));
@@ -306,18 +316,16 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     const __m256d ta = _mm256_mul_pd(_mm256_load_pd(st.arm_a + i), ft);
     const __m256d tb = _mm256_mul_pd(_mm256_load_pd(st.arm_b + i), ft);
     // A driven side's power (the pile's contacts only): its contact point's velocity, computed again from the
-    // element lines as the geometry computed it, term for term.
+    // element lines by the geometry's point_velocities().
     __m256d wb_touch = WB;
     if (_mm256_movemask_pd(_mm256_or_pd(da, db)) != 0) [[unlikely]] {
       const std::int32_t sa[4] = {c[0]->a, c[1]->a, c[2]->a, c[3]->a};
       const std::int32_t sb[4] = {c[0]->b, c[1]->b, c[2]->b, c[3]->b};
       const Lanes A = load_elements(E, sa), B = load_elements(E, sb);
-      const __m256d wra = _mm256_mul_pd(A.w, _mm256_load_pd(st.arm_a + i));
-      const __m256d wrb = _mm256_mul_pd(B.w, _mm256_load_pd(st.arm_b + i));
-      const __m256d vax = _mm256_sub_pd(A.vx, _mm256_mul_pd(wra, ny)), vay = _mm256_add_pd(A.vy, _mm256_mul_pd(wra, nx));
-      const __m256d vbx = _mm256_add_pd(B.vx, _mm256_mul_pd(wrb, ny)), vby = _mm256_sub_pd(B.vy, _mm256_mul_pd(wrb, nx));
-      const __m256d pw = _mm256_sub_pd(_mm256_and_pd(db, _mm256_add_pd(_mm256_mul_pd(fx, vbx), _mm256_mul_pd(fy, vby))),
-                                       _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(fx, vax), _mm256_mul_pd(fy, vay))));
+      const PointVelocities v =
+          point_velocities(A, B, _mm256_load_pd(st.arm_a + i), _mm256_load_pd(st.arm_b + i), nx, ny);
+      const __m256d pw = _mm256_sub_pd(_mm256_and_pd(db, _mm256_add_pd(_mm256_mul_pd(fx, v.vbx), _mm256_mul_pd(fy, v.vby))),
+                                       _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(fx, v.vax), _mm256_mul_pd(fy, v.vay))));
       wb_touch = _mm256_add_pd(WB, _mm256_mul_pd(pw, dt));
     }
 
