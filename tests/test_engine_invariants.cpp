@@ -280,6 +280,31 @@ TEST(Advance, FusedStepsEqualSingleSteps) {
   EXPECT_EQ(std::memcmp(&a.ledger, &b.ledger, sizeof(Ledger)), 0);
 }
 
+// The ledger's spring energy against a hand-built scene: three discs of radius 0.05 m resting 1 mm into the
+// floor, A and B 0.0995 m apart (0.5 mm of overlap, a tangential spring of 123 N set by hand), C 0.11 m
+// beyond B (a candidate apart, within the skin: it books nothing). ½·kn·δ² per overlap plus fs²/2ks.
+TEST(Energy, SpringEnergyOfAHandBuiltSceneIsTheClosedForm) {
+  World w = one_material(kBearing, 1e-5);
+  const double r = 0.05;
+  const int a = add_disc(w, 0.0, 0.049, r, 2640), b = add_disc(w, 0.0995, 0.049, r, 2640);
+  add_disc(w, 0.0995 + 0.11, 0.049, r, 2640);
+  w.add_plane({0, 0, 0, 0, 1, 0});
+  prepare(w);
+  const int ea = w.belem0[w.body_slot[a]], eb = w.belem0[w.body_slot[b]];
+  int pairs = 0;
+  for (std::size_t k = 0; k < w.n_cc; ++k) {
+    Contact& c = w.contacts[k];
+    if ((c.a == ea && c.b == eb) || (c.a == eb && c.b == ea)) {
+      c.fs = 123.0;
+      ++pairs;
+    }
+  }
+  ASSERT_EQ(pairs, 1);
+  ASSERT_EQ(w.n_cc, 2u);  // A–B touching, B–C apart
+  const double expected = 0.5 * kBearing.kn * (3 * 1e-3 * 1e-3 + 0.5e-3 * 0.5e-3) + 123.0 * 123.0 / (2 * kBearing.ks);
+  EXPECT_NEAR(evaluate_ledger(w).e_strain, expected, 1e-9 * expected);
+}
+
 TEST(Energy, ElasticFrictionlessBedConservesEnergy) {
   World w = dense_bed(20, 20, 0.04, 0.05, 2640, law(6.9e8, 1.2e8, 0, 0, 0), 1e-5, true);
   prepare(w);

@@ -454,20 +454,43 @@ const Ledger& evaluate_ledger(World& w) {
     ep -= w.bm[b] * (w.params.gx * w.bx[b] + w.params.gy * w.by[b]);
     ek += 0.5 * w.bm[b] * (w.bvx[b] * w.bvx[b] + w.bvy[b] * w.bvy[b]) + 0.5 * w.bI[b] * w.bw[b] * w.bw[b];
   }
-  // Each contact's spring energy on its own (in parallel: the geometry's square roots are most of the
-  // ledger's cost), then every sum in key order, one thread: the same bits on any thread count. A contact
-  // apart keeps 0, and adding +0 to the sum (never below +0) changes no bit.
+  // Each contact's spring energy on its own (in parallel: the square roots are most of the ledger's cost),
+  // then every sum in key order, one thread: the same bits on any thread count. A contact apart keeps 0, and
+  // adding +0 to the sum (never below +0) changes no bit. An element pair is booked as the force pass sees
+  // it (pair_forces_scalar): touching unless d² ≥ (ra + rb)², overlap ra + rb − √d², the spring the law
+  // last stored; the walls' contacts through contact_geometry. The buffer is kept from call to call (a
+  // study-scale list is 0.8 MB: allocated and faulted in at every guard, it cost a third of the ledger).
   const std::int64_t nc = static_cast<std::int64_t>(w.contacts.size());
-  std::vector<double> strain(static_cast<std::size_t>(nc), 0.0);
-#pragma omp parallel for schedule(static)
-  for (std::int64_t k = 0; k < nc; ++k) {
-    const std::size_t kk = static_cast<std::size_t>(k);
-    const Contact& c = w.contacts[kk];
-    const ContactGeometry g = contact_geometry(w, kk);
-    if (!g.touching) continue;
-    const int mb = kk < w.n_cc ? w.el[c.b].mat : kk < w.n_cc + w.n_cs ? w.segs[c.b].mat : w.planes[c.b].mat;
-    const ContactParams& p = w.pair(w.el[c.a].mat, mb);
-    strain[kk] = 0.5 * p.kn * g.overlap * g.overlap + c.fs * c.fs / (2 * p.ks);
+  static thread_local std::vector<double> strain;
+  strain.assign(static_cast<std::size_t>(nc), 0.0);
+  const std::int64_t ncc = static_cast<std::int64_t>(w.n_cc);
+  double* SE = strain.data();
+  const Contact* C = w.contacts.data();
+  const ElemHot* E = w.el.data();
+#pragma omp parallel
+  {
+#pragma omp for schedule(static) nowait
+    for (std::int64_t k = 0; k < ncc; ++k) {
+      const Contact& c = C[k];
+      const ElemHot& ea = E[c.a];
+      const ElemHot& eb = E[c.b];
+      const double dx = eb.x - ea.x, dy = eb.y - ea.y, rs = ea.r + eb.r;
+      const double d2 = dx * dx + dy * dy;
+      if (d2 >= rs * rs) continue;
+      const double delta = rs - std::sqrt(d2);
+      const ContactParams& p = w.pair(ea.mat, eb.mat);
+      SE[k] = 0.5 * p.kn * delta * delta + c.fs * c.fs / (2 * p.ks);
+    }
+#pragma omp for schedule(static)
+    for (std::int64_t k = ncc; k < nc; ++k) {
+      const std::size_t kk = static_cast<std::size_t>(k);
+      const Contact& c = C[k];
+      const ContactGeometry g = contact_geometry(w, kk);
+      if (!g.touching) continue;
+      const int mb = kk < w.n_cc + w.n_cs ? w.segs[c.b].mat : w.planes[c.b].mat;
+      const ContactParams& p = w.pair(E[c.a].mat, mb);
+      SE[k] = 0.5 * p.kn * g.overlap * g.overlap + c.fs * c.fs / (2 * p.ks);
+    }
   }
   double es = 0, dv = w.retired_visc, df = w.retired_fric, wb = w.retired_w;
   for (std::int32_t k : w.corder) {
@@ -475,7 +498,7 @@ const Ledger& evaluate_ledger(World& w) {
     dv += c.d_visc;
     df += c.d_fric;
     wb += c.w_bnd;
-    es += strain[k];
+    es += SE[k];
   }
   L.e_pot = ep; L.e_kin = ek; L.e_strain = es;
   // Cumulative terms are stored as totals since the start of the run; the
