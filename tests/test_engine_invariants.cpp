@@ -452,8 +452,9 @@ TEST(Guards, NonFiniteStateStopsTheRunNamingTheBody) {
 // material of low friction, so that lanes also differ in their parameters), springs released on
 // separation, and driven elements doing work (kinematic discs pressed into the bed, fixed ones beside it).
 // The body pass: four dynamic bodies in lanes with one element each (the disc bed), two each (the clump
-// bed) and a mixture (body by body), groups broken by driven bodies, and rotations too large for the series
-// (a row of bodies above the bed spinning at 3,000 rad/s, dt·ω = 0.03, beside slow ones: lanes of both).
+// bed) and mixtures of the two (half discs, half clumps: most groups of four), groups broken by driven
+// bodies, and rotations too large for the series (a row of bodies above the bed spinning at 3,000 rad/s,
+// dt·ω = 0.03, beside slow ones: lanes of both).
 TEST(SimdKernel, VectorAndScalarKernelsGiveIdenticalBits) {
   if (!vector_kernel_available()) GTEST_SKIP() << "this CPU has no AVX2: only the scalar kernel runs here";
   auto scene = [](int bed) {

@@ -142,25 +142,40 @@ struct Pose4 {
   __m256d x, y, c, s, vx, vy, om;
 };
 
-// place_elements() for four consecutive elements [e, e + 4), lane i taking its body's pose from lane i of
-// Q; returns the running largest squared displacement (a NaN never wins, as in std::max).
-PILEBED_AVX2 inline __m256d place4(const BodyPass& P, int e, const Pose4& Q, __m256d dm) {
-  const __m256d ox = _mm256_loadu_pd(P.el_offset_x + e), oy = _mm256_loadu_pd(P.el_offset_y + e);
+// place_elements() for the consecutive elements [e, e + n), n ≤ 4, lane i taking its body's pose from lane i
+// of Q; returns the running largest squared displacement (a NaN never wins, as in std::max). Lanes from n on
+// read nothing (masked loads: the last group may end the arrays), store nothing and leave the maximum alone.
+PILEBED_AVX2 inline __m256d place4(const BodyPass& P, int e, const Pose4& Q, __m256d dm, int n = 4) {
+  __m256d ox, oy, xr, yr, valid = _mm256_setzero_pd();
+  if (n == 4) {
+    ox = _mm256_loadu_pd(P.el_offset_x + e);
+    oy = _mm256_loadu_pd(P.el_offset_y + e);
+    xr = _mm256_loadu_pd(P.xref + e);
+    yr = _mm256_loadu_pd(P.yref + e);
+  } else {
+    const __m256i m = _mm256_cmpgt_epi64(_mm256_set1_epi64x(n), _mm256_setr_epi64x(0, 1, 2, 3));
+    valid = _mm256_castsi256_pd(m);
+    ox = _mm256_maskload_pd(P.el_offset_x + e, m);
+    oy = _mm256_maskload_pd(P.el_offset_y + e, m);
+    xr = _mm256_maskload_pd(P.xref + e, m);
+    yr = _mm256_maskload_pd(P.yref + e, m);
+  }
   const __m256d rx = _mm256_sub_pd(_mm256_mul_pd(Q.c, ox), _mm256_mul_pd(Q.s, oy));
   const __m256d ry = _mm256_add_pd(_mm256_mul_pd(Q.s, ox), _mm256_mul_pd(Q.c, oy));
   __m256d ex = _mm256_add_pd(Q.x, rx), ey = _mm256_add_pd(Q.y, ry);
   __m256d evx = _mm256_sub_pd(Q.vx, _mm256_mul_pd(Q.om, ry)), evy = _mm256_add_pd(Q.vy, _mm256_mul_pd(Q.om, rx));
-  const __m256d dx = _mm256_sub_pd(ex, _mm256_loadu_pd(P.xref + e)), dy = _mm256_sub_pd(ey, _mm256_loadu_pd(P.yref + e));
-  const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+  const __m256d dx = _mm256_sub_pd(ex, xr), dy = _mm256_sub_pd(ey, yr);
+  __m256d d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+  if (n < 4) d2 = _mm256_and_pd(d2, valid);  // +0 in the lanes past n: never above the running maximum (≥ 0)
   dm = _mm256_max_pd(d2, dm);  // d2 > dm ? d2 : dm, which is std::max(dm, d2)
   transpose4(ex, ey, evx, evy);
-  _mm256_store_pd(&P.el[e].x, ex);
-  _mm256_store_pd(&P.el[e + 1].x, ey);
-  _mm256_store_pd(&P.el[e + 2].x, evx);
-  _mm256_store_pd(&P.el[e + 3].x, evy);
   alignas(32) double w4[4];
   _mm256_store_pd(w4, Q.om);
-  for (int i = 0; i < 4; ++i) P.el[e + i].w = w4[i];
+  const __m256d line[4] = {ex, ey, evx, evy};
+  for (int i = 0; i < n; ++i) {
+    _mm256_store_pd(&P.el[e + i].x, line[i]);
+    P.el[e + i].w = w4[i];
+  }
   return dm;
 }
 
@@ -178,6 +193,49 @@ inline bool uniform_elements(const BodyPass& P, std::int64_t b, int n) {
   for (int i = 0; i < 4; ++i)
     if (P.en[b + i] != n || P.e0[b + i] != e + n * i) return false;
   return true;
+}
+
+// The shape of bodies b .. b + 3 where each owns one or two elements and they are stored one body after
+// the other: bit i set where body b + i owns two; -1 for any other group.
+inline int small_bodies(const BodyPass& P, std::int64_t b) {
+  int e = P.e0[b], pat = 0;
+  for (int i = 0; i < 4; ++i) {
+    const int n = P.en[b + i];
+    if ((n != 1 && n != 2) || P.e0[b + i] != e) return -1;
+    pat |= (n - 1) << i;
+    e += n;
+  }
+  return pat;
+}
+
+// For each shape of four small bodies (small_bodies): the body lane of the group's element j (j < 4 + the
+// bodies of two), as _mm256_permutevar8x32 indices (2l, 2l + 1) per double, elements 0–3 and 4–7 (lanes past
+// the group's elements take lane 0); and the lanes of the bodies of two (all bits set).
+struct GroupTables {
+  alignas(32) std::int32_t lanes[16][2][8];
+  alignas(32) std::int64_t two[16][4];
+  constexpr GroupTables() : lanes{}, two{} {
+    for (int m = 0; m < 16; ++m) {
+      int j = 0;
+      for (int l = 0; l < 4; ++l) {
+        two[m][l] = (m >> l & 1) ? -1 : 0;
+        for (int k = 0; k <= (m >> l & 1); ++k, ++j) {
+          lanes[m][j / 4][2 * (j % 4)] = 2 * l;
+          lanes[m][j / 4][2 * (j % 4) + 1] = 2 * l + 1;
+        }
+      }
+    }
+  }
+};
+constexpr GroupTables kGroup;
+
+// A pose's lanes rearranged: lane i takes the body lane that row (a GroupTables::lanes half) names.
+PILEBED_AVX2 inline Pose4 pose_lanes(const Pose4& Q, const std::int32_t* row) {
+  const __m256i idx = _mm256_load_si256(reinterpret_cast<const __m256i*>(row));
+  auto pick = [idx](__m256d v) PILEBED_AVX2 {
+    return _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), idx));
+  };
+  return {pick(Q.x), pick(Q.y), pick(Q.c), pick(Q.s), pick(Q.vx), pick(Q.vy), pick(Q.om)};
 }
 
 // The four gathers of dynamic bodies b .. b + 3, stored as their forces and torques.
@@ -203,8 +261,8 @@ PILEBED_AVX2 inline Sums4 sums4(const BodyPass& P, const int (&e)[4], __m256d bx
 }
 
 // Bodies of one element each, four in lanes: fx = 0 + ex, fy = 0 + ey, tq = 0 + m, gather_body's sums.
-// Bodies of two: the first elements of the four in lanes, then the second ones, the bodies' centroids in the
-// same lanes: fx = (0 + ex0) + ex1, and so on.
+// Bodies of two, or a mixture of bodies of one and two: the first elements of the four in lanes, then the
+// second ones, the bodies' centroids in the same lanes: fx = (0 + ex0) + ex1, and so on.
 PILEBED_AVX2 inline Force4 gather4(const BodyPass& P, std::int64_t b) {
   const __m256d zero = _mm256_setzero_pd();
   const __m256d bx = _mm256_loadu_pd(P.x + b), by = _mm256_loadu_pd(P.y + b);
@@ -214,11 +272,20 @@ PILEBED_AVX2 inline Force4 gather4(const BodyPass& P, std::int64_t b) {
     const int one[4] = {e, e + 1, e + 2, e + 3};
     const Sums4 S = sums4(P, one, bx, by);
     F = {_mm256_add_pd(zero, S.ex), _mm256_add_pd(zero, S.ey), _mm256_add_pd(zero, S.m)};
-  } else if (uniform_elements(P, b, 2)) {
-    const int first[4] = {e, e + 2, e + 4, e + 6}, second[4] = {e + 1, e + 3, e + 5, e + 7};
+  } else if (const int pat = small_bodies(P, b); pat > 0) {
+    // A body of one element takes its element again as its second, whose sum the first sums4 has just
+    // cleared, and its second lane is masked to +0: (0 + ex) + 0 is 0 + ex to the bit (0 + ex is never −0).
+    int first[4], second[4];
+    for (int i = 0, k = e; i < 4; ++i) {
+      first[i] = k;
+      k += 1 + (pat >> i & 1);
+      second[i] = k - 1;
+    }
     const Sums4 A = sums4(P, first, bx, by), B = sums4(P, second, bx, by);
-    F = {_mm256_add_pd(_mm256_add_pd(zero, A.ex), B.ex), _mm256_add_pd(_mm256_add_pd(zero, A.ey), B.ey),
-         _mm256_add_pd(_mm256_add_pd(zero, A.m), B.m)};
+    const __m256d two = _mm256_load_pd(reinterpret_cast<const double*>(kGroup.two[pat]));
+    F = {_mm256_add_pd(_mm256_add_pd(zero, A.ex), _mm256_and_pd(two, B.ex)),
+         _mm256_add_pd(_mm256_add_pd(zero, A.ey), _mm256_and_pd(two, B.ey)),
+         _mm256_add_pd(_mm256_add_pd(zero, A.m), _mm256_and_pd(two, B.m))};
   } else {
     alignas(32) double g[3][4];
     for (int i = 0; i < 4; ++i) gather_body(P, b + i, g[0][i], g[1][i], g[2][i]);
@@ -244,7 +311,8 @@ PILEBED_AVX2 inline Kick4 kick4(const BodyPass& P, std::int64_t b, const Force4&
 
 // Four dynamic bodies b .. b + 3: the half-kick (twice, fused: the second half of this step and the first of
 // the next, the same increments), drift and rotation in lanes, then their elements (in lanes where the bodies
-// own one or two elements each, else body by body). Returns the largest squared element displacement.
+// own one or two elements each, in any mixture, else body by body). Returns the largest squared element
+// displacement.
 PILEBED_AVX2 double kick_drift4(const BodyPass& P, std::int64_t b, const Force4& F, bool twice) {
   const Kick4 K = kick4(P, b, F);
   const __m256d dt = _mm256_set1_pd(P.dt);
@@ -274,9 +342,12 @@ PILEBED_AVX2 double kick_drift4(const BodyPass& P, std::int64_t b, const Force4&
   __m256d dm = _mm256_setzero_pd();
   if (uniform_elements(P, b, 1)) {
     dm = place4(P, P.e0[b], Q, dm);
-  } else if (uniform_elements(P, b, 2)) {
+  } else if (const int pat = small_bodies(P, b); pat == 15) {
     dm = place4(P, P.e0[b], pose_pairs(Q, false), dm);
     dm = place4(P, P.e0[b] + 4, pose_pairs(Q, true), dm);
+  } else if (pat > 0) {  // a mixture of bodies of one and two: 5 to 7 elements
+    dm = place4(P, P.e0[b], pose_lanes(Q, kGroup.lanes[pat][0]), dm);
+    dm = place4(P, P.e0[b] + 4, pose_lanes(Q, kGroup.lanes[pat][1]), dm, __builtin_popcount(static_cast<unsigned>(pat)));
   } else {
     double m = 0;
     for (std::int64_t i = b; i < b + 4; ++i)
