@@ -118,6 +118,7 @@ int element_pair_forces(World& w, double dt_hist) {
   for (int c = 0; c < chunks; ++c) {
     std::vector<SpillEntry>* aside = &P.aside[static_cast<std::size_t>(c)];
     aside->clear();
+    if (c == 0) aside = nullptr;  // the first chunk meets every element first: it puts nothing aside
     const std::int64_t k0 = P.begin[c], k1 = P.begin[c + 1];
     bad |= vec ? pair_forces_avx2(w, dt_hist, k0, k1, aside) : pair_forces_scalar(w, dt_hist, k0, k1, aside);
   }

@@ -370,7 +370,9 @@ PILEBED_AVX2 inline void add_or_aside(ElemForce* S, std::int32_t e, __m256d v, b
 }
 
 // Contacts k0 + off[i], i < n, into their elements' sums in that order: side a adds (fx, fy, ta), side b
-// (−fx, −fy, tb), as one four-lane add each (the fourth lane means nothing).
+// (−fx, −fy, tb), as one four-lane add each (the fourth lane means nothing). Without `aside` (a chunk that
+// puts nothing aside: the first, or the only one) the spill bits are not read.
+template <bool kAside>
 PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, const std::int32_t* off, std::int64_t n,
                                std::vector<SpillEntry>* aside) {
   ElemForce* S = w.esum.data();
@@ -382,8 +384,13 @@ PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, const std::int32_t* of
     const std::int64_t k = k0 + off[i];
     const __m256d f = _mm256_loadu_pd(&F[k].fx);
     const __m256d fb = _mm256_xor_pd(_mm256_permute_pd(f, 0b0110), flip_xy);  // −fx, −fy, tb, ta
-    add_or_aside(S, C[k].a, f, spill[k] & 1, aside);
-    add_or_aside(S, C[k].b, fb, spill[k] & 2, aside);
+    if constexpr (kAside) {
+      add_or_aside(S, C[k].a, f, spill[k] & 1, aside);
+      add_or_aside(S, C[k].b, fb, spill[k] & 2, aside);
+    } else {
+      add_or_aside(S, C[k].a, f, false, nullptr);
+      add_or_aside(S, C[k].b, fb, false, nullptr);
+    }
   }
 }
 
@@ -400,7 +407,8 @@ int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1,
     const std::int64_t ke = std::min(k1, k + kStretch), kv = k + (ke - k) / 4 * 4;
     bad |= geometry_avx2(w, k, (kv - k) / 4, st);
     law_avx2(w, dt_hist, k, st);
-    scatter_avx2(w, k, st.off, st.n, aside);
+    if (aside) scatter_avx2<true>(w, k, st.off, st.n, aside);
+    else scatter_avx2<false>(w, k, st.off, st.n, nullptr);
     if (kv < ke) bad |= pair_forces_scalar(w, dt_hist, kv, ke, aside);  // the tail below four, adds last in the list
   }
   return bad;

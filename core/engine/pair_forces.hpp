@@ -20,7 +20,8 @@ namespace pilebed {
 // Contacts [k0, k1) of the element–element range, scalar: each contact's force, history and books, and its
 // force added into its two elements' sums (World::esum) in list order, which is key order. [k0, k1) is one
 // chunk of w.scatter (or within one): a side its spill bit marks goes to `aside` instead, for add_aside()
-// once the pass is over (the vector kernel hands it its tail below four too).
+// once the pass is over (the vector kernel hands it its tail below four too). A chunk that puts nothing
+// aside (the first, or the only one: no spill bit set) may pass nullptr, and its spill bits are not read.
 // Returns 1 if one exceeded the overlap limit.
 int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside);
 
