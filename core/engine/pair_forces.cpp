@@ -175,9 +175,18 @@ PILEBED_AVX2 inline void put_packed(double* dst, __m256d v, __m256i row) {
   _mm256_storeu_pd(dst, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), row)));
 }
 
+// How many contacts ahead the geometry asks for side b's element line (a prefetch): the list is in key order,
+// so side a walks the elements nearly in slot order, which the hardware prefetcher follows, and side b jumps
+// to the neighbours of a cell row away, whose lines the chain of loads, square root and division otherwise
+// waits for. In-process A/B of the force pass with and without (workflows/validation/bench/prefetch_b.txt):
+// 0.96-0.97 on the clump bench, 0.98 discs, 0.99 a study-scale cure, for 4 to 16 contacts ahead; side a
+// too: no better.
+constexpr std::int64_t kPrefetchAhead = 8;
+
 // Groups of four contacts from k0 into st; returns 1 if one that touches exceeds the overlap limit. The
-// geometry is pair_forces_scalar's, operation for operation.
-PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t groups, Stretch& st) {
+// geometry is pair_forces_scalar's, operation for operation. Side b's line of the contact kPrefetchAhead
+// on is prefetched while that contact is before k_end.
+PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t groups, std::int64_t k_end, Stretch& st) {
   const Contact* C = w.contacts.data();
   const ContactForce* F = w.cforce.data();
   const ElemHot* E = w.el.data();
@@ -189,6 +198,8 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
   for (std::int64_t q = 0; q < groups; ++q) {
     const Contact* c = C + k0 + 4 * q;
     const ContactForce* f = F + k0 + 4 * q;
+    if (k0 + 4 * q + kPrefetchAhead + 4 <= k_end)
+      for (int l = 0; l < 4; ++l) _mm_prefetch(reinterpret_cast<const char*>(&E[c[kPrefetchAhead + l].b]), _MM_HINT_T0);
     const std::int32_t sa[4] = {c[0].a, c[1].a, c[2].a, c[3].a};
     const std::int32_t sb[4] = {c[0].b, c[1].b, c[2].b, c[3].b};
     const Lanes A = load_elements(E, sa), B = load_elements(E, sb);
@@ -405,7 +416,7 @@ int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1,
   int bad = 0;
   for (std::int64_t k = k0; k < k1; k += kStretch) {
     const std::int64_t ke = std::min(k1, k + kStretch), kv = k + (ke - k) / 4 * 4;
-    bad |= geometry_avx2(w, k, (kv - k) / 4, st);
+    bad |= geometry_avx2(w, k, (kv - k) / 4, k1, st);
     law_avx2(w, dt_hist, k, st);
     if (aside) scatter_avx2<true>(w, k, st.off, st.n, aside);
     else scatter_avx2<false>(w, k, st.off, st.n, nullptr);
