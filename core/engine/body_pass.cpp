@@ -312,8 +312,10 @@ PILEBED_AVX2 inline Kick4 kick4(const BodyPass& P, std::int64_t b, const Force4&
 // Four dynamic bodies b .. b + 3: the half-kick (twice, fused: the second half of this step and the first of
 // the next, the same increments), drift and rotation in lanes, then their elements (in lanes where the bodies
 // own one or two elements each, in any mixture, else body by body). Returns the largest squared element
-// displacement.
-PILEBED_AVX2 double kick_drift4(const BodyPass& P, std::int64_t b, const Force4& F, bool twice) {
+// displacement. Inlined into its two callers: called, it took its pass's pointers and the forces back from
+// memory (in-process A/B of the gather + kick, inlined / called: 0.955 bench clumps, 0.937 discs, 0.929 a
+// study-scale cure; workflows/validation/bench/inline_kick.txt).
+PILEBED_AVX2 __attribute__((always_inline)) inline double kick_drift4(const BodyPass& P, std::int64_t b, const Force4& F, bool twice) {
   const Kick4 K = kick4(P, b, F);
   const __m256d dt = _mm256_set1_pd(P.dt);
   Pose4 Q;
