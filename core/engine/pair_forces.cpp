@@ -381,8 +381,9 @@ PILEBED_AVX2 inline void add_or_aside(ElemForce* S, std::int32_t e, __m256d v, b
 }
 
 // Contacts k0 + off[i], i < n, into their elements' sums in that order: side a adds (fx, fy, ta), side b
-// (−fx, −fy, tb), as one four-lane add each (the fourth lane means nothing). Without `aside` (a chunk that
-// puts nothing aside: the first, or the only one) the spill bits are not read.
+// (−fx, −fy, tb), as one four-lane add each (the fourth lane means nothing). Without `aside` (a stretch that
+// puts nothing aside: every stretch of the first chunk, or of the only one, and most of a later chunk's) the
+// spill bits are not read.
 template <bool kAside>
 PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, const std::int32_t* off, std::int64_t n,
                                std::vector<SpillEntry>* aside) {
@@ -405,6 +406,21 @@ PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, const std::int32_t* of
   }
 }
 
+// Whether any of the n spill bytes from p is set. A later chunk's contacts that put something aside are those
+// that meet an element an earlier chunk met, a cell row or so at its start: its other stretches add without
+// reading the bytes one by one.
+inline bool any_spill(const std::uint8_t* p, std::int64_t n) {
+  std::uint64_t any = 0;
+  std::int64_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    std::uint64_t v;
+    std::memcpy(&v, p + i, 8);
+    any |= v;
+  }
+  for (; i < n; ++i) any |= p[i];
+  return any != 0;
+}
+
 }  // namespace
 
 // Stretch by stretch: the geometry (and which contacts the law must see), the law on those, then their adds
@@ -418,7 +434,7 @@ int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1,
     const std::int64_t ke = std::min(k1, k + kStretch), kv = k + (ke - k) / 4 * 4;
     bad |= geometry_avx2(w, k, (kv - k) / 4, k1, st);
     law_avx2(w, dt_hist, k, st);
-    if (aside) scatter_avx2<true>(w, k, st.off, st.n, aside);
+    if (aside && any_spill(w.scatter.spill.data() + k, kv - k)) scatter_avx2<true>(w, k, st.off, st.n, aside);
     else scatter_avx2<false>(w, k, st.off, st.n, nullptr);
     if (kv < ke) bad |= pair_forces_scalar(w, dt_hist, kv, ke, aside);  // the tail below four, adds last in the list
   }
