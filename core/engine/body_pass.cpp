@@ -187,16 +187,8 @@ PILEBED_AVX2 inline Pose4 pose_pairs(const Pose4& Q, bool upper) {
   return {dup(Q.x), dup(Q.y), dup(Q.c), dup(Q.s), dup(Q.vx), dup(Q.vy), dup(Q.om)};
 }
 
-// Whether bodies b .. b + 3 each own n elements, stored one body after the other.
-inline bool uniform_elements(const BodyPass& P, std::int64_t b, int n) {
-  const int e = P.e0[b];
-  for (int i = 0; i < 4; ++i)
-    if (P.en[b + i] != n || P.e0[b + i] != e + n * i) return false;
-  return true;
-}
-
 // The shape of bodies b .. b + 3 where each owns one or two elements and they are stored one body after
-// the other: bit i set where body b + i owns two; -1 for any other group.
+// the other: bit i set where body b + i owns two (0: four of one, 15: four of two); -1 for any other group.
 inline int small_bodies(const BodyPass& P, std::int64_t b) {
   int e = P.e0[b], pat = 0;
   for (int i = 0; i < 4; ++i) {
@@ -268,11 +260,12 @@ PILEBED_AVX2 inline Force4 gather4(const BodyPass& P, std::int64_t b) {
   const __m256d bx = _mm256_loadu_pd(P.x + b), by = _mm256_loadu_pd(P.y + b);
   const int e = P.e0[b];
   Force4 F;
-  if (uniform_elements(P, b, 1)) {
+  const int pat = small_bodies(P, b);
+  if (pat == 0) {
     const int one[4] = {e, e + 1, e + 2, e + 3};
     const Sums4 S = sums4(P, one, bx, by);
     F = {_mm256_add_pd(zero, S.ex), _mm256_add_pd(zero, S.ey), _mm256_add_pd(zero, S.m)};
-  } else if (const int pat = small_bodies(P, b); pat > 0) {
+  } else if (pat > 0) {
     // A body of one element takes its element again as its second, whose sum the first sums4 has just
     // cleared, and its second lane is masked to +0: (0 + ex) + 0 is 0 + ex to the bit (0 + ex is never −0).
     int first[4], second[4];
@@ -342,9 +335,10 @@ PILEBED_AVX2 __attribute__((always_inline)) inline double kick_drift4(const Body
   _mm256_storeu_pd(P.vy + b, Q.vy);
   _mm256_storeu_pd(P.om + b, Q.om);
   __m256d dm = _mm256_setzero_pd();
-  if (uniform_elements(P, b, 1)) {
+  const int pat = small_bodies(P, b);
+  if (pat == 0) {
     dm = place4(P, P.e0[b], Q, dm);
-  } else if (const int pat = small_bodies(P, b); pat == 15) {
+  } else if (pat == 15) {
     dm = place4(P, P.e0[b], pose_pairs(Q, false), dm);
     dm = place4(P, P.e0[b] + 4, pose_pairs(Q, true), dm);
   } else if (pat > 0) {  // a mixture of bodies of one and two: 5 to 7 elements

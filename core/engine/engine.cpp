@@ -118,7 +118,6 @@ int element_pair_forces(World& w, double dt_hist) {
   for (int c = 0; c < chunks; ++c) {
     std::vector<SpillEntry>* aside = &P.aside[static_cast<std::size_t>(c)];
     aside->clear();
-    if (c == 0) aside = nullptr;  // the first chunk meets every element first: it puts nothing aside
     const std::int64_t k0 = P.begin[c], k1 = P.begin[c + 1];
     bad |= vec ? pair_forces_avx2(w, dt_hist, k0, k1, aside) : pair_forces_scalar(w, dt_hist, k0, k1, aside);
   }
@@ -458,8 +457,8 @@ const Ledger& evaluate_ledger(World& w) {
   // Each contact's spring energy on its own (in parallel: the square roots are most of the ledger's cost),
   // then every sum in key order, one thread: the same bits on any thread count. A contact apart keeps 0, and
   // adding +0 to the sum (never below +0) changes no bit. An element pair is booked as the force pass sees
-  // it (pair_forces_scalar): touching unless d² ≥ (ra + rb)², overlap ra + rb − √d², the spring the law
-  // last stored; the walls' contacts through contact_geometry. The buffer is kept from call to call (a
+  // it (element_gap: touching unless d² ≥ (ra + rb)²; overlap ra + rb − √d²), the spring the law last
+  // stored; the walls' contacts through contact_geometry. The buffer is kept from call to call (a
   // study-scale list is 0.8 MB: allocated and faulted in at every guard, it cost a third of the ledger).
   const std::int64_t nc = static_cast<std::int64_t>(w.contacts.size());
   static thread_local std::vector<double> strain;
@@ -475,10 +474,9 @@ const Ledger& evaluate_ledger(World& w) {
       const Contact& c = C[k];
       const ElemHot& ea = E[c.a];
       const ElemHot& eb = E[c.b];
-      const double dx = eb.x - ea.x, dy = eb.y - ea.y, rs = ea.r + eb.r;
-      const double d2 = dx * dx + dy * dy;
-      if (d2 >= rs * rs) continue;
-      const double delta = rs - std::sqrt(d2);
+      const ElementGap g = element_gap(ea, eb);
+      if (g.apart()) continue;
+      const double delta = g.rs - std::sqrt(g.d2);
       const ContactParams& p = w.pair(ea.mat, eb.mat);
       SE[k] = 0.5 * p.kn * delta * delta + c.fs * c.fs / (2 * p.ks);
     }

@@ -46,14 +46,13 @@ int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k
     Contact& c = C[k];
     const ElemHot& ea = E[c.a];
     const ElemHot& eb = E[c.b];
-    const double dx = eb.x - ea.x, dy = eb.y - ea.y;
-    const double rs = ea.r + eb.r;
-    const double d2 = dx * dx + dy * dy;
-    if (d2 >= rs * rs) {
+    const ElementGap g = element_gap(ea, eb);
+    const double dx = g.dx, dy = g.dy, rs = g.rs;
+    if (g.apart()) {
       if (c.fs != 0 || F[k].fx != 0 || F[k].fy != 0) release_contact(c, F[k], PT[ea.mat * nm + eb.mat].ks);
       continue;
     }
-    const double d = std::sqrt(d2);
+    const double d = std::sqrt(g.d2);
     const double inv = 1.0 / d;
     const double nx = dx * inv, ny = dy * inv;
     const double delta = rs - d;
@@ -381,9 +380,9 @@ PILEBED_AVX2 inline void add_or_aside(ElemForce* S, std::int32_t e, __m256d v, b
 }
 
 // Contacts k0 + off[i], i < n, into their elements' sums in that order: side a adds (fx, fy, ta), side b
-// (−fx, −fy, tb), as one four-lane add each (the fourth lane means nothing). Without `aside` (a stretch that
-// puts nothing aside: every stretch of the first chunk, or of the only one, and most of a later chunk's) the
-// spill bits are not read.
+// (−fx, −fy, tb), as one four-lane add each (the fourth lane means nothing). kAside false: a stretch with
+// no spill bit set (every stretch of the first chunk, or of the only one, and most of a later chunk's), whose
+// bits are then not read.
 template <bool kAside>
 PILEBED_AVX2 void scatter_avx2(World& w, std::int64_t k0, const std::int32_t* off, std::int64_t n,
                                std::vector<SpillEntry>* aside) {
@@ -434,7 +433,7 @@ int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1,
     const std::int64_t ke = std::min(k1, k + kStretch), kv = k + (ke - k) / 4 * 4;
     bad |= geometry_avx2(w, k, (kv - k) / 4, k1, st);
     law_avx2(w, dt_hist, k, st);
-    if (aside && any_spill(w.scatter.spill.data() + k, kv - k)) scatter_avx2<true>(w, k, st.off, st.n, aside);
+    if (any_spill(w.scatter.spill.data() + k, kv - k)) scatter_avx2<true>(w, k, st.off, st.n, aside);
     else scatter_avx2<false>(w, k, st.off, st.n, nullptr);
     if (kv < ke) bad |= pair_forces_scalar(w, dt_hist, kv, ke, aside);  // the tail below four, adds last in the list
   }

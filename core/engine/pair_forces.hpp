@@ -17,11 +17,22 @@
 
 namespace pilebed {
 
+// Two elements as the force pass tests them (and the ledger books them): the centre offset b − a, the sum of
+// the radii and the squared distance; apart where d² ≥ (ra + rb)², so a NaN counts as touching. The vector
+// kernel does the same operations four lanes at a time.
+struct ElementGap {
+  double dx, dy, rs, d2;
+  bool apart() const { return d2 >= rs * rs; }
+};
+inline ElementGap element_gap(const ElemHot& a, const ElemHot& b) {
+  const double dx = b.x - a.x, dy = b.y - a.y;
+  return {dx, dy, a.r + b.r, dx * dx + dy * dy};
+}
+
 // Contacts [k0, k1) of the element–element range, scalar: each contact's force, history and books, and its
 // force added into its two elements' sums (World::esum) in list order, which is key order. [k0, k1) is one
 // chunk of w.scatter (or within one): a side its spill bit marks goes to `aside` instead, for add_aside()
-// once the pass is over (the vector kernel hands it its tail below four too). A chunk that puts nothing
-// aside (the first, or the only one: no spill bit set) may pass nullptr, and its spill bits are not read.
+// once the pass is over (the vector kernel hands it its tail below four too).
 // Returns 1 if one exceeded the overlap limit.
 int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside);
 
