@@ -10,6 +10,7 @@
 #include "core/base/error.hpp"
 #include "core/io/ensemble.hpp"
 #include "core/io/index.hpp"
+#include "core/phases/biaxial.hpp"
 #include "pilebed/version.hpp"
 
 namespace {
@@ -90,8 +91,8 @@ struct QueryCli {
   std::string index_path, format = "table";
   std::string stage, case_name, status, study, statement;
   std::int64_t run_id = 0;
-  bool ensemble = false;
-  CLI::App *runs = nullptr, *cases = nullptr, *lineage = nullptr, *table2 = nullptr, *ratios = nullptr,
+  bool ensemble = false, fit = false;
+  CLI::App *soil = nullptr, *runs = nullptr, *cases = nullptr, *lineage = nullptr, *table2 = nullptr, *ratios = nullptr,
            *studies = nullptr, *costs = nullptr, *sql = nullptr;
 };
 
@@ -124,6 +125,9 @@ void add_options(CLI::App& app, QueryCli& q) {
       "costs", "where the time went: per finished run its threads, steps, wall time, milliseconds a step, "
                "element-steps a second, each phase's share of the stepping loop and peak resident memory; then "
                "all of them: steps and wall times summed, the largest memory, first start to last end");
+  q.soil = app.add_subcommand("soil", "the soil measured: one row per biaxial test (bed, layer, sigma3, phi_peak, "
+                                      "phi_cv, psi, E50, porosity and the quasi-static checks)");
+  q.soil->add_flag("--fit", q.fit, "one row per bed and layer: the Mohr-Coulomb envelope (phi, c) through its tests");
   q.sql = app.add_subcommand("sql", "run one read-only SQL statement");
   q.sql->add_option("STATEMENT", q.statement, "e.g. \"SELECT * FROM metrics\"")->required();
 }
@@ -152,6 +156,7 @@ Table run_query(const Index& index, const QueryCli& q) {
     return index.query("SELECT * FROM table2 ORDER BY bed_run_id, " + std::string(kTable2CaseOrder) + ", load_run_id");
   if (*q.ratios) return index.query("SELECT * FROM group_ratios ORDER BY bed_run_id");
   if (*q.costs) return index.query(kCostsSql);
+  if (*q.soil) return soil_table(index, q.fit);
   if (*q.studies)
     return index.query("SELECT * FROM study_variants WHERE (?1 = '' OR study = ?1) ORDER BY study, seed, value, variant",
                        {q.study});
@@ -176,7 +181,7 @@ int main(int argc, char** argv) {
     return app.exit(e) == 0 ? kExitOk : kExitInput;
   }
   if (app.get_subcommands().empty()) {
-    std::cerr << "pilebed-query: expected a subcommand: runs, cases, lineage, table2, ratios, studies, costs or sql (see --help)\n";
+    std::cerr << "pilebed-query: expected a subcommand: runs, cases, lineage, table2, ratios, studies, costs, soil or sql (see --help)\n";
     return kExitInput;
   }
 

@@ -64,6 +64,7 @@ DEPOSIT_CMD  = $(B)/pilebed-deposit --shapes $(R)/shapes.h5 $(COMMON) --out $@ -
 INSTALL_CMD  = $(B)/pilebed-install --in $(R)/bed.h5 $(COMMON) --out $@ --resume
 CURE_CMD     = $(B)/pilebed-cure --in $< $(COMMON) --out $@ --resume
 LOAD_CMD     = $(B)/pilebed-load --in $< $(COMMON) --out $@ --resume
+BIAXIAL_CMD  = $(B)/pilebed-biaxial --in $(R)/bed.h5 $(COMMON) --out $@ --resume
 
 .PHONY: all report loaded stamps FORCE
 all: report
@@ -140,17 +141,37 @@ $(R)/$(1)/loaded.h5: $(R)/$(1)/cured.h5 $(R)/$(1)/loaded.stamp
 endef
 $(foreach c,$(CASES),$(eval $(call load_rule,$(c))))
 
+# The soil measured: a virtual biaxial test of each layer of workflows/soil.tsv at each of its confining
+# stresses, on the bed the piles meet (pilebed-biaxial; soil/<layer>_<sigma3>kPa.h5).
+SOIL_TABLE := workflows/soil.tsv
+SOIL_TESTS := $(shell awk -F'\t' '/^\#/ || $$1 == "scale" || NF == 0 { next } $$1 == "$(SCALE)" { n = split($$5, s, " "); \
+  for (i = 1; i <= n; ++i) print $$2 "_" s[i] "kPa" }' $(SOIL_TABLE))
+soil_field = $(strip $(shell awk -F'\t' '/^\#/ || $$1 == "scale" || NF == 0 { next } $$1 == "$(SCALE)" && $$2 == "$(1)" { print $$$(2) }' $(SOIL_TABLE)))
+soil_layer = $(firstword $(subst _, ,$(1)))
+soil_kpa = $(patsubst %kPa,%,$(lastword $(subst _, ,$(1))))
+SOIL_SET = --set biaxial.layer=$(call soil_layer,$(1)) --set biaxial.width_grains=$(call soil_field,$(call soil_layer,$(1)),3) \
+  --set biaxial.height_grains=$(call soil_field,$(call soil_layer,$(1)),4) --set biaxial.sigma3=$(call soil_kpa,$(1))e3
+define soil_rule
+$(R)/soil/$(1).stamp: FORCE ; $$(call stamp,$$(BIAXIAL_CMD) $(call SOIL_SET,$(1)),$$(B)/pilebed-biaxial)
+$(R)/soil/$(1).h5: $(R)/bed.h5 $(R)/soil/$(1).stamp
+	$$(BIAXIAL_CMD) $(call SOIL_SET,$(1))
+endef
+$(foreach t,$(SOIL_TESTS),$(eval $(call soil_rule,$(t))))
+SOIL := $(foreach t,$(SOIL_TESTS),$(R)/soil/$(t).h5)
+.PHONY: soil
+soil: $(SOIL)
+
 LOADED := $(foreach c,$(CASES),$(R)/$(c)/loaded.h5)
 # The cases loaded, without the per-bed report (what an ensemble of beds in one index needs).
 loaded: $(LOADED)
 # Every stamp, brought up to date without running a stage: workflows/Snakefile has make write its stamps,
 # so that both tools keep one definition of them and can share a runs folder.
 STAMPS := $(R)/shapes.stamp $(R)/bed.stamp $(foreach i,$(INSTALLS),$(R)/$(i)/installed.stamp) \
-          $(foreach c,$(CASES),$(R)/$(c)/cured.stamp $(R)/$(c)/loaded.stamp)
+          $(foreach c,$(CASES),$(R)/$(c)/cured.stamp $(R)/$(c)/loaded.stamp) $(foreach t,$(SOIL_TESTS),$(R)/soil/$(t).stamp)
 stamps: $(STAMPS)
 
 # The report: Table 2 beside the study's, ratios, energy errors, wall times, figures.
-$(R)/report.md: $(LOADED) workflows/report.py workflows/figures/figures.py
+$(R)/report.md: $(LOADED) $(SOIL) workflows/report.py workflows/figures/figures.py
 	$(PYTHON) workflows/report.py --runs $(R) --index $(INDEX) --query $(B)/pilebed-query --out $@
 
 FORCE:

@@ -92,7 +92,7 @@ namespace {
 // The top-level fields: name, seed, gravity, skin, and the materials object kept as JSON (scene_material_table
 // reads it).
 void read_top(const Reader& r, const json& j, const std::string& file, Scene& s) {
-  r.only(j, "", {"name", "seed", "gravity", "skin", "materials", "chamber", "particles", "deposit", "pile", "cure", "load", "numerics", "description"});
+  r.only(j, "", {"name", "seed", "gravity", "skin", "materials", "chamber", "particles", "deposit", "pile", "cure", "load", "numerics", "biaxial", "description"});
   r.field(j, "", "name", s.name);
   if (j.contains("seed")) {
     if (!j["seed"].is_number_unsigned() && !(j["seed"].is_number_integer() && j["seed"].get<long long>() >= 0))
@@ -179,6 +179,27 @@ const std::vector<Field<NumericsSpec>> kNumerics = {
     {"freeze_far_field", &NumericsSpec::freeze_far_field},
 };
 
+const std::vector<Field<BiaxialSpec>> kBiaxial = {
+    {"layer", &BiaxialSpec::layer},
+    {"sigma3", &BiaxialSpec::sigma3},
+    {"width_grains", &BiaxialSpec::width_grains},
+    {"height_grains", &BiaxialSpec::height_grains},
+    {"depth", &BiaxialSpec::depth},
+    {"axial_strain", &BiaxialSpec::axial_strain},
+    {"strain_rate", &BiaxialSpec::strain_rate},
+    {"inertial_number", &BiaxialSpec::inertial_number},
+    {"max_inertial_number", &BiaxialSpec::max_inertial_number},
+    {"allow_fast", &BiaxialSpec::allow_fast},
+    {"consolidation_time", &BiaxialSpec::consolidation_time},
+    {"servo_fraction", &BiaxialSpec::servo_fraction},
+    {"servo_every", &BiaxialSpec::servo_every},
+    {"servo_integral_updates", &BiaxialSpec::servo_integral_updates},
+    {"ramp_strain", &BiaxialSpec::ramp_strain},
+    {"wall_friction", &BiaxialSpec::wall_friction},
+    {"record_every", &BiaxialSpec::record_every},
+    {"dt", &BiaxialSpec::dt},
+};
+
 template <class S>
 void read_section(const Reader& r, const char* name, const std::vector<Field<S>>& fields, S& out) {
   const json& c = r.section(name);
@@ -251,6 +272,28 @@ void check_ranges(const std::string& file, const Scene& s) {
   }
   if (s.cure.plug != "open" && s.cure.plug != "frozen") throw InputError(file, "cure.plug", "\"open\" or \"frozen\"", s.cure.plug);
   if (!(s.cure.plug_height >= 0)) throw InputError(file, "cure.plug_height", "a number >= 0 (0: the whole plug)");
+  const BiaxialSpec& b = s.biaxial;
+  if (b.layer != "bearing" && b.layer != "surface") throw InputError(file, "biaxial.layer", "\"bearing\" or \"surface\"", b.layer);
+  positive(file, "biaxial.sigma3", b.sigma3);
+  for (auto [f, v] : {std::pair{"biaxial.width_grains", b.width_grains}, {"biaxial.height_grains", b.height_grains}})
+    if (!(v >= 4)) throw InputError(file, f, "a number >= 4 (median grain sizes)", std::to_string(v));
+  if (!(b.depth >= 0)) throw InputError(file, "biaxial.depth", "a depth >= 0 m below the surface (0: the pile tip)", std::to_string(b.depth));
+  if (!(b.axial_strain > 0 && b.axial_strain < 0.5))
+    throw InputError(file, "biaxial.axial_strain", "a strain in (0, 0.5)", std::to_string(b.axial_strain));
+  if (!(b.strain_rate >= 0)) throw InputError(file, "biaxial.strain_rate", "a rate >= 0 1/s (0: from biaxial.inertial_number)", std::to_string(b.strain_rate));
+  positive(file, "biaxial.inertial_number", b.inertial_number);
+  positive(file, "biaxial.max_inertial_number", b.max_inertial_number);
+  positive(file, "biaxial.consolidation_time", b.consolidation_time);
+  if (!(b.servo_fraction > 0 && b.servo_fraction <= 1))
+    throw InputError(file, "biaxial.servo_fraction", "a number in (0, 1]", std::to_string(b.servo_fraction));
+  if (!(b.servo_integral_updates >= 1))
+    throw InputError(file, "biaxial.servo_integral_updates", "a number >= 1", std::to_string(b.servo_integral_updates));
+  if (!(b.ramp_strain >= 0 && b.ramp_strain < b.axial_strain))
+    throw InputError(file, "biaxial.ramp_strain", "a strain >= 0 and below biaxial.axial_strain", std::to_string(b.ramp_strain));
+  if (b.servo_every < 1) throw InputError(file, "biaxial.servo_every", "an integer >= 1", std::to_string(b.servo_every));
+  if (!(b.wall_friction >= 0)) throw InputError(file, "biaxial.wall_friction", "a number >= 0", std::to_string(b.wall_friction));
+  positive(file, "biaxial.record_every", b.record_every);
+  if (!(b.dt >= 0)) throw InputError(file, "biaxial.dt", "a step >= 0 s (0: the bed's deposition step)", std::to_string(b.dt));
 
 }
 
@@ -269,6 +312,7 @@ Scene read_scene(const json& j0, const std::string& file, const std::vector<std:
   read_section(r, "cure", kCure, s.cure);
   read_section(r, "load", kLoad, s.load);
   read_section(r, "numerics", kNumerics, s.numerics);
+  read_section(r, "biaxial", kBiaxial, s.biaxial);
   check_ranges(file, s);
 
   s.canonical = to_json(s);
@@ -342,6 +386,7 @@ json to_json(const Scene& s) {
       {"cure", write_section(kCure, s.cure)},
       {"load", write_section(kLoad, s.load)},
       {"numerics", write_section(kNumerics, s.numerics)},
+      {"biaxial", write_section(kBiaxial, s.biaxial)},
   };
 }
 

@@ -101,6 +101,30 @@ struct NumericsSpec {
   double freeze_far_field = 0;     // m: cure and load freeze the soil beyond this distance from the row (0: off)
 };
 
+// The virtual biaxial test (pilebed-biaxial, core/phases/biaxial.hpp): a rectangular sample cut from one layer
+// of a deposited bed, between four rigid frictionless walls; the platens strain-controlled, the side walls
+// servo-controlled to the confining stress.
+struct BiaxialSpec {
+  std::string layer = "bearing";     // "bearing" | "surface": the bed layer the sample is cut from
+  double sigma3 = 100e3;             // Pa, confining stress (per unit thickness: N/m per m of wall)
+  double width_grains = 30;          // sample width in median grain sizes (the clump's longest extent)
+  double height_grains = 60;         // sample height in median grain sizes
+  double depth = 0;                  // m below the bed surface of the sample's centre; 0: the pile tip (pile.install_depth)
+  double axial_strain = 0.15;        // axial strain at which shearing ends, -
+  double strain_rate = 0;            // 1/s, axial; 0: derived from inertial_number at sigma3
+  double inertial_number = 5e-4;     // the inertial number the derived strain rate gives at sigma3
+  double max_inertial_number = 1e-3; // quasi-static criterion: a strain rate above it is refused ...
+  bool allow_fast = false;           // ... unless this is set (rate studies only)
+  double consolidation_time = 1.0;   // s of isotropic consolidation to sigma3 before shearing
+  double servo_fraction = 0.5;       // share of the stress error a servo update removes on rigid grains (biaxial.hpp)
+  int servo_every = 10;              // steps between servo updates
+  double servo_integral_updates = 4; // the servo's integral time, in updates (biaxial.hpp)
+  double ramp_strain = 0.002;        // axial strain over which the platens come up to speed
+  double wall_friction = 0;          // wall–grain Coulomb coefficient (0: frictionless platens)
+  double record_every = 0.001;       // axial strain between records
+  double dt = 0;                     // s; 0: the bed's deposition step
+};
+
 struct Scene {
   std::string name = "paper";
   std::uint64_t seed = 1;
@@ -116,6 +140,7 @@ struct Scene {
   CureSpec cure;
   LoadSpec load;
   NumericsSpec numerics;
+  BiaxialSpec biaxial;
 
   nlohmann::json canonical;  // the scene as read, overrides applied, defaults filled in
   std::string digest;        // of canonical.dump()

@@ -1,0 +1,242 @@
+// The virtual biaxial test (core/phases/biaxial.hpp): a regular packing against its closed form, the walls'
+// stresses against the contacts' (Love–Weber), the servo, the ledger, the trend with interparticle friction
+// and with strain rate, and the refusals of bad input.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
+#include <random>
+#include <string>
+
+#include "core/base/error.hpp"
+#include "core/engine/engine.hpp"
+#include "core/measure/biaxial_measure.hpp"
+#include "core/model/biaxial_sample.hpp"
+#include "core/phases/biaxial.hpp"
+#include "tests/scenes.hpp"
+
+namespace {
+
+using namespace pilebed;
+using namespace pilebed::testing;
+
+constexpr double kRho = 2650;
+constexpr double kDeg = 180.0 / std::numbers::pi;
+
+// The contact law of the tests: k_n chosen so that sigma3 = 100 kPa presses a contact about 0.1% of a radius,
+// k_s = k_n / 4, dashpots at a damping ratio of about 0.3 for the disc pair.
+ContactParams test_law(double r, double mu) {
+  const double kn = 1e8, m = disc_mass(r, kRho);
+  const double cn = 2 * 0.3 * std::sqrt(0.5 * m * kn);
+  return law(kn, 0.25 * kn, cn, 0.25 * cn, mu);
+}
+
+struct Trial {
+  World w;
+  BiaxialWalls walls;
+  BiaxialSpec spec;
+  BiaxialPlan plan;
+  StageState st;
+  double d50 = 0;
+};
+
+// Runs the phase as the run loop does: the hook after every servo_every steps.
+void run_test(Trial& t) {
+  const Phase ph = begin_biaxial(t.w, t.st, t.walls, t.spec, t.plan, t.d50, kRho);
+  const std::int64_t k = t.plan.servo_every;
+  for (std::int64_t done = 0; done < ph.steps; done += k) {
+    advance(t.w, k);
+    ph.after_step(t.w, t.st);
+  }
+}
+
+void set_up(Trial& t, double mu_wall, double dt) {
+  const int wm = add_wall_material(t.w, 0, mu_wall);
+  double rmin = 1e300;
+  for (const ElemHot& e : t.w.el) rmin = std::min(rmin, e.r);
+  t.walls = enclose_sample(t.w, wm, 0.5 * rmin);
+  t.plan = plan_biaxial(t.w, t.walls, t.spec, t.d50, kRho, dt, "test scene");
+}
+
+// A hexagonal packing of equal discs in horizontal rows (contacts at 0° and ±60°), touching.
+Trial hexagonal(int nx, int ny, double r, double mu) {
+  Trial t;
+  t.w = one_material(test_law(r, mu), 1e-5);
+  t.w.params.gy = 0;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) add_disc(t.w, r + 2 * r * i + (j % 2 ? r : 0), r + std::sqrt(3.0) * r * j, r, kRho);
+  t.w.sync_elements();
+  t.d50 = 2 * r;
+  return t;
+}
+
+// A random packing of discs: radii drawn from 0.85–1.0 of r on a hexagonal lattice of spacing 2r (porosity about
+// 0.2 before consolidation), each centre jittered by up to 0.1 of the gap its disc leaves.
+Trial random_packing(int nx, int ny, double r, double mu, unsigned seed = 3) {
+  Trial t;
+  t.w = one_material(test_law(r, mu), 1e-4);
+  t.w.params.gy = 0;
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> ur(0.85 * r, r), jit(-1, 1);
+  double sum = 0;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const double ri = ur(rng), gap = r - ri;
+      add_disc(t.w, r + 2 * r * i + (j % 2 ? r : 0) + 0.1 * gap * jit(rng), r + std::sqrt(3.0) * r * j + 0.1 * gap * jit(rng),
+               ri, kRho);
+      sum += 2 * ri;
+    }
+  t.w.sync_elements();
+  t.d50 = sum / (nx * ny);
+  return t;
+}
+
+double peak_ratio(const StageState& st) {
+  const auto& s1 = st.series.at("s1");
+  const auto& s3 = st.series.at("s3");
+  double best = 0;
+  for (std::size_t i = 0; i < s1.size(); ++i) best = std::max(best, s1[i] / s3[i]);
+  return best;
+}
+
+// Rowe's regular packing: discs in horizontal rows slide at the ±60° contacts when the horizontal ones have
+// let go, at σ1/σ3 = tan θ tan(θ + φ_μ), θ = 60°, tan φ_μ = μ (3 when frictionless). The walls see it.
+TEST(Biaxial, AHexagonalPackingSlipsAtTheClosedFormStressRatio) {
+  for (double mu : {0.0, 0.2}) {
+    Trial t = hexagonal(24, 24, 0.05, mu);
+    t.spec.sigma3 = 1e5;
+    t.spec.axial_strain = 0.006;
+    t.spec.record_every = 1e-4;
+    t.spec.consolidation_time = 0.3;
+    t.spec.inertial_number = 1e-4;  // a lattice collapses at once when it slips: slowly, or the walls read its inertia
+    set_up(t, 0.0, 6e-5);
+    run_test(t);
+    const double theta = std::numbers::pi / 3, expected = std::tan(theta) * std::tan(theta + std::atan(mu));
+    EXPECT_NEAR(peak_ratio(t.st), expected, 0.05 * expected) << "mu " << mu;
+    if (std::getenv("PILEBED_BIAXIAL_DUMP")) std::printf("hex mu %g peak %g closed form %g\n", mu, peak_ratio(t.st), expected);
+  }
+}
+
+// One test on a random packing, shared by the checks below.
+const Trial& random_test() {
+  static const Trial t = [] {
+    Trial x = random_packing(16, 32, 0.05, 0.5);
+    x.spec.sigma3 = 1e5;
+    x.spec.axial_strain = 0.06;
+    x.spec.record_every = 0.002;
+    x.spec.consolidation_time = 1.0;
+    set_up(x, 0.0, 6e-5);
+    run_test(x);
+    return x;
+  }();
+  return t;
+}
+
+// In a quasi-static test the two measures of the stress agree (they differ by the sample's inertia), at
+// every record; the side walls' servo holds sigma3; the ledger closes as in every stage.
+TEST(Biaxial, WallStressesEqualTheLoveWeberAverageAtEveryRecord) {
+  const Trial& t = random_test();
+  const auto& d = t.st.series.at("stress_diff");
+  if (std::getenv("PILEBED_BIAXIAL_DUMP"))
+    for (std::size_t i = 0; i < d.size(); ++i)
+      std::printf("%zu ea %.4f ev %.4f s1 %.4g s3 %.4g servo %.4f diff %.4f unb %.3g I %.2g\n", i, t.st.series.at("eps_a")[i],
+                  t.st.series.at("eps_v")[i], t.st.series.at("s1")[i], t.st.series.at("s3")[i], t.st.series.at("servo_err")[i], d[i],
+                  t.st.series.at("unbalanced")[i], t.st.series.at("inertial_number")[i]);
+  ASSERT_GT(d.size(), 20u);
+  for (std::size_t i = 0; i < d.size(); ++i) EXPECT_LT(d[i], 0.02) << "record " << i;
+  const auto& ii = t.st.series.at("inertial_number");
+  for (double v : ii) EXPECT_LE(v, t.spec.max_inertial_number);
+}
+
+TEST(Biaxial, TheServoHoldsSigma3WithinOnePercentWhileShearing) {
+  const Trial& t = random_test();
+  const auto& e = t.st.series.at("servo_err");
+  for (std::size_t i = 0; i < e.size(); ++i) EXPECT_LT(std::fabs(e[i]), 0.01) << "record " << i;
+  // ... while the platens' stress rises well above it: the test sheared.
+  const auto& s1 = t.st.series.at("s1");
+  EXPECT_GT(*std::max_element(s1.begin(), s1.end()), 1.5 * t.spec.sigma3);
+}
+
+TEST(Biaxial, TheLedgerClosesOverTheTest) {
+  Trial t = random_test();
+  const Ledger& L = evaluate_ledger(t.w);
+  const double turnover = std::fabs(L.w_bnd) + L.d_visc + L.d_fric;
+  ASSERT_GT(turnover, 0);
+  EXPECT_LT(std::fabs(L.err_abs) / turnover, 1e-3) << "error " << L.err_abs << " J of " << turnover << " J";
+}
+
+double phi_peak(double mu, double rate_factor = 1.0) {
+  Trial t = random_packing(12, 24, 0.05, mu);
+  t.spec.sigma3 = 1e5;
+  t.spec.axial_strain = 0.04;
+  t.spec.record_every = 0.002;
+  t.spec.consolidation_time = 1.0;
+  t.spec.inertial_number = 5e-4 * rate_factor;
+  set_up(t, 0.0, 6e-5);
+  run_test(t);
+  const StageState& s = t.st;
+  return analyse_biaxial(s.series.at("eps_a"), s.series.at("eps_v"), s.series.at("s1"), s.series.at("s3")).phi_peak_deg;
+}
+
+TEST(Biaxial, FrictionAngleRisesWithInterparticleFriction) {
+  const double a = phi_peak(0.1), b = phi_peak(0.3), c = phi_peak(0.5);
+  if (std::getenv("PILEBED_BIAXIAL_DUMP")) std::printf("phi_peak at mu 0.1, 0.3, 0.5: %g %g %g\n", a, b, c);
+  EXPECT_LT(a + 2, b) << a << " " << b;
+  EXPECT_LT(b + 1, c) << b << " " << c;
+}
+
+// Halving the strain rate (I 5e-4 → 2.5e-4) moves φ_peak by less than the bound the measurement supports
+// (results_schema/biaxial.md).
+TEST(Biaxial, HalvingTheStrainRateMovesPhiPeakLittle) {
+  const double a = phi_peak(0.3), b = phi_peak(0.3, 0.5);
+  if (std::getenv("PILEBED_BIAXIAL_DUMP")) std::printf("phi_peak at mu 0.3, I 5e-4 and 2.5e-4: %g %g\n", a, b);
+  EXPECT_LT(std::fabs(a - b), 1.0) << a << " " << b;
+}
+
+// Closed forms of the analysis itself: a curve with a known peak, dilatancy and secant modulus.
+TEST(Biaxial, AnalysisOfAKnownCurve) {
+  std::vector<double> ea, ev, s1, s3;
+  const double phi = 35 / kDeg, R = (1 + std::sin(phi)) / (1 - std::sin(phi)), E = 50e6, s30 = 1e5;
+  for (int i = 0; i <= 150; ++i) {
+    const double e = 0.001 * i;
+    ea.push_back(e);
+    s3.push_back(s30);
+    // linear to the peak ratio at 1% strain, then a drop to the ratio of 30°
+    const double q = std::min(E * e, (R - 1) * s30);
+    const double Rcv = (1 + std::sin(30 / kDeg)) / (1 - std::sin(30 / kDeg));
+    s1.push_back(e <= 0.02 ? s30 + q : s30 * (Rcv + (R - Rcv) * std::exp(-(e - 0.02) / 0.01)));
+    ev.push_back(e < 0.01 ? 0.2 * e : 0.2 * 0.01 - 0.4 * (e - 0.01));  // contraction, then dilation at slope -0.4
+  }
+  const BiaxialResult r = analyse_biaxial(ea, ev, s1, s3);
+  EXPECT_NEAR(r.phi_peak_deg, 35.0, 1e-9);
+  EXPECT_NEAR(r.phi_cv_deg, 30.0, 0.1);
+  EXPECT_NEAR(r.psi_max_deg, std::asin(0.4 / 2.4) * kDeg, 1e-6);
+  EXPECT_NEAR(r.e50, E, 1e-6 * E);
+  const MohrCoulomb m = fit_mohr_coulomb({100e3, 375e3, 800e3}, {100e3 * 0.5 + 20e3, 375e3 * 0.5 + 20e3, 800e3 * 0.5 + 20e3});
+  EXPECT_NEAR(m.phi_deg, 30.0, 1e-9);
+  EXPECT_NEAR(m.c, 20e3 / std::cos(30 / kDeg), 1e-6);
+}
+
+// A strain rate whose inertial number at sigma3 exceeds the criterion is refused, naming the key, unless
+// biaxial.allow_fast; so is an inertial number asked for above it.
+TEST(Biaxial, ATooFastStrainRateIsRefusedUnlessAllowed) {
+  Trial t = random_packing(8, 8, 0.05, 0.3);
+  t.spec.strain_rate = 10.0;
+  try {
+    set_up(t, 0.0, 2e-5);
+    FAIL() << "expected an input error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("biaxial.strain_rate"), std::string::npos) << e.what();
+  }
+  Trial u = random_packing(8, 8, 0.05, 0.3);
+  u.spec.strain_rate = 10.0;
+  u.spec.allow_fast = true;
+  EXPECT_NO_THROW(set_up(u, 0.0, 2e-5));
+  Trial v = random_packing(8, 8, 0.05, 0.3);
+  v.spec.inertial_number = 2e-3;
+  EXPECT_THROW(set_up(v, 0.0, 2e-5), InputError);
+}
+
+}  // namespace
