@@ -27,6 +27,7 @@
 #include "core/io/checkpoint.hpp"
 #include "core/base/error.hpp"
 #include "core/io/h5.hpp"
+#include "core/model/json_read.hpp"
 #include "core/base/progress.hpp"
 #include "core/phases/run_loop.hpp"
 #include "scenes.hpp"
@@ -661,6 +662,27 @@ TEST_F(BadCheckpoint, MissingDataset) {
   }
   h5::reseal_file(p);
   expect_refused(p, {"/pilebed/contacts/fs", "expected a dataset"});
+}
+
+// Stage metadata nested deeper than any reader takes (core/model/json_read.hpp), given fresh digests:
+// refused by the depth bound, naming the dataset and the depth, before a tree is built. At the bound it
+// is read back as written.
+TEST_F(BadCheckpoint, DeeplyNestedStageMetaIsRefusedNamingTheDepth) {
+  const auto meta_nested = [&](const std::string& name, std::size_t depth) {
+    const std::string p = copy(name);
+    h5::File f = h5::File::open_rw(p);
+    const h5::Group g = f.open_group("pilebed/stage");
+    g.remove("meta");
+    // One level is the object itself, the rest arrays: {"x":[[...[1]...]]}.
+    g.write_string("meta", "{\"x\":" + std::string(depth - 1, '[') + "1" + std::string(depth - 1, ']') + "}");
+    reseal(f);
+    f.close();
+    h5::reseal_file(p);
+    return p;
+  };
+  expect_refused(meta_nested("deep.h5", 300000), {"/pilebed/stage/meta", "300000 levels", "at most 64 levels"});
+  expect_refused(meta_nested("over.h5", kMaxJsonDepth + 1), {"/pilebed/stage/meta", "65 levels", "byte 69"});
+  EXPECT_EQ(json_depth(read_checkpoint(meta_nested("at.h5", kMaxJsonDepth), "install").state.meta), kMaxJsonDepth);
 }
 
 TEST_F(BadCheckpoint, ShapeAndTypeMismatch) {

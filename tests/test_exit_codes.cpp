@@ -15,10 +15,26 @@ namespace {
 
 namespace fs = std::filesystem;
 
-int run(const std::string& args) {
-  const std::string cmd = std::string(PILEBED_BINARY_DIR) + "/" + args + " >/dev/null 2>&1";
+// How a stage run ended: its exit status (-1: killed by a signal) and its stderr, kept so that a failed
+// expectation shows the stage's own message (or a sanitizer's report) as text.
+struct Ran {
+  int rc;
+  std::string err;
+};
+
+std::ostream& operator<<(std::ostream& o, const Ran& r) { return o << "exit " << r.rc << ", stderr:\n" << r.err; }
+
+bool operator==(const Ran& r, int rc) { return r.rc == rc; }
+
+Ran run(const std::string& args) {
+  const fs::path err = fs::temp_directory_path() / ("pilebed_exit_err_" + std::to_string(::getpid()) + ".txt");
+  const std::string cmd = std::string(PILEBED_BINARY_DIR) + "/" + args + " >/dev/null 2>'" + err.string() + "'";
   const int rc = std::system(cmd.c_str());
-  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  std::ifstream in(err);
+  Ran r{WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>())};
+  in.close();
+  fs::remove(err);
+  return r;
 }
 
 const char* const kAll[] = {"pilebed-fit", "pilebed-deposit", "pilebed-install", "pilebed-cure", "pilebed-load",
@@ -67,6 +83,42 @@ TEST(ExitCodes, AnUnknownPileLayoutIsExit2NamingTheFileAndField) {
   EXPECT_NE(text.find(scene + ": pile.layout: expected"), std::string::npos) << text;
   EXPECT_NE(text.find("four"), std::string::npos) << text;
   EXPECT_FALSE(fs::exists(out)) << c;
+  fs::remove_all(dir);
+}
+
+// Nesting past the stack's reach (the scene file of the issue: one key holding arrays 300,000 deep, which
+// ended in exit 139): exit 2 naming the file and the depth, for a scene file, a --set value and an outline
+// file; nothing written.
+TEST(ExitCodes, DeeplyNestedJsonIsExit2NamingTheFileAndTheDepth) {
+  const fs::path dir = fs::temp_directory_path() / ("pilebed_deep_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string out = (dir / "out.h5").string(), scene = (dir / "deep.json").string(),
+                    outlines = (dir / "outlines.json").string();
+  const std::string deep(300000, '[');
+  std::ofstream(scene) << "{\"description\": " << deep << "1" << std::string(300000, ']') << "}";
+  std::ofstream(outlines) << "{\"grains\": " << deep << "1" << std::string(300000, ']') << "}";
+  struct Case {
+    std::string cmd, file, levels;
+  };
+  // A --set value within one argument's length (128 KiB on Linux): 30,000 levels.
+  const std::string tiny = (fs::path(PILEBED_SOURCE_DIR) / "workflows" / "scales" / "tiny.json").string();
+  const Case cases[] = {
+      {"pilebed-deposit --scene " + scene + " --out " + out, scene, "got 300001 levels"},
+      {"pilebed-install --scene " + tiny + " --set 'description=" + std::string(30000, '[') + std::string(30000, ']') +
+           "' --in " + (dir / "bed.h5").string() + " --out " + out,
+       tiny, "got 30000 levels"},
+      {"pilebed-fit --outlines " + outlines + " --out " + out, outlines, "got 300001 levels"},
+  };
+  for (const Case& c : cases) {
+    if (!fs::exists(fs::path(PILEBED_BINARY_DIR) / c.cmd.substr(0, c.cmd.find(' ')))) continue;
+    const Ran r = run(c.cmd);
+    const std::string shown = c.cmd.substr(0, 120);
+    EXPECT_EQ(r, 2) << shown;
+    EXPECT_NE(r.err.find(c.file + ": "), std::string::npos) << shown << "\n" << r;
+    EXPECT_NE(r.err.find("nested at most 64 levels deep"), std::string::npos) << shown << "\n" << r;
+    EXPECT_NE(r.err.find(c.levels), std::string::npos) << shown << "\n" << r;
+    EXPECT_FALSE(fs::exists(out)) << shown;
+  }
   fs::remove_all(dir);
 }
 

@@ -3,10 +3,13 @@
 // crash, a hang, another exception, or, for a damaged file, a state that differs from the good one.
 //
 // Counts per run (`make test`): 10,000 scene mutations (and 2,000 `--set` overrides), 1,000 file
-// mutations (600 checkpoints, 400 shapes files). PILEBED_FUZZ_SCALE=k multiplies every count;
+// mutations (600 checkpoints, 400 shapes files). Nesting is drawn up to a million levels deep (log-uniform
+// from 10), past the stack's reach of any recursive reader: as a tree up to kTreeDepth (this file's own
+// copies and dumps of a tree recurse too), deeper only as text. PILEBED_FUZZ_SCALE=k multiplies every count;
 // PILEBED_FUZZ_SEED changes the draws. A failure names the mutation, so that it can be replayed.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <csignal>
 #include <cstdlib>
 #include <cstring>
@@ -123,6 +126,43 @@ void report(const Tally& t, const char* what, long tried) {
 
 // ---- scenes -----------------------------------------------------------------------------------------
 
+// Deep nesting: a depth log-uniform in [10, 1e6], arrays ('[') or objects ('{': {"k": ...}) around 1.
+constexpr std::size_t kTreeDepth = 1000;
+constexpr const char* kDeepMark = "\x01nest";  // a stand-in's string: the mark, the kind, the depth
+
+std::size_t nesting_depth(std::mt19937_64& rng) {
+  return static_cast<std::size_t>(std::pow(10.0, std::uniform_real_distribution<double>(1.0, 6.0)(rng)));
+}
+char pick_kind(std::mt19937_64& rng) { return std::uniform_int_distribution<int>(0, 1)(rng) ? '[' : '{'; }
+
+std::string nested_text(char kind, std::size_t depth) {
+  std::string t;
+  const std::string open = kind == '[' ? "[" : "{\"k\":";
+  t.reserve(depth * (open.size() + 1) + 1);
+  for (std::size_t i = 0; i < depth; ++i) t += open;
+  t += '1';
+  t.append(depth, kind == '[' ? ']' : '}');
+  return t;
+}
+
+// The dumped text with each stand-in (still intact: a later mutation may have changed it into another
+// string) replaced by its nesting; whether there was one.
+bool expand_stand_ins(std::string& text) {
+  const std::string mark = "\"\\u0001nest";  // how dump() writes kDeepMark, after the opening quote
+  bool any = false;
+  for (std::size_t p = text.find(mark); p != std::string::npos; p = text.find(mark, p + 1)) {
+    const std::size_t k = p + mark.size(), d = k + 1;
+    const std::size_t e = text.find_first_not_of("0123456789", d);
+    if (k >= text.size() || (text[k] != '[' && text[k] != '{') || e == d || e == std::string::npos || text[e] != '"')
+      continue;
+    const std::string nest = nested_text(text[k], std::stoul(text.substr(d, e - d)));
+    text.replace(p, e + 1 - p, nest);
+    p += nest.size() - 1;
+    any = true;
+  }
+  return any;
+}
+
 // Values that test types, ranges and sizes.
 json odd_value(std::mt19937_64& rng) {
   std::uniform_int_distribution<int> pick(0, 27);
@@ -151,15 +191,12 @@ json odd_value(std::mt19937_64& rng) {
     case 21: return json::object();
     case 22: return json::array({1, 2, 3});
     case 23: return json{{"a", 1}};
-    case 24: {  // deep nesting (parsed: building it by wrapping would copy it at every level)
-      const std::size_t depth = std::uniform_int_distribution<std::size_t>(10, 5000)(rng);
-      return json::parse(std::string(depth, '[') + "1" + std::string(depth, ']'));
-    }
-    case 25: {
-      const std::size_t depth = std::uniform_int_distribution<std::size_t>(10, 5000)(rng);
-      std::string t;
-      for (std::size_t i = 0; i < depth; ++i) t += "{\"k\":";
-      return json::parse(t + "1" + std::string(depth, '}'));
+    case 24:
+    case 25: {  // deep nesting: a tree if shallow enough, else a stand-in that the text reader gets as text
+      const char kind = pick_kind(rng);
+      const std::size_t depth = nesting_depth(rng);
+      const std::string stand_in = std::string(kDeepMark) + kind + std::to_string(depth);
+      return depth <= kTreeDepth ? json::parse(nested_text(kind, depth)) : json(stand_in);
     }
     case 26: return "1e999";
     default: return std::string("\xff\xfe\x00z", 4);
@@ -270,10 +307,15 @@ std::string mutate_text(std::string& s, std::mt19937_64& rng) {
       }
       return "literal " + l;
     }
-    case 3: {
-      const std::size_t n = std::uniform_int_distribution<std::size_t>(100, 200000)(rng);
-      s.insert(pos(), std::string(n, '['));
-      return "inserted " + std::to_string(n) + " '['";
+    case 3: {  // unclosed, or a whole nested value
+      const std::size_t n = nesting_depth(rng), p = pos();
+      if (std::uniform_int_distribution<int>(0, 1)(rng)) {
+        s.insert(p, std::string(n, '['));
+        return "inserted " + std::to_string(n) + " '['";
+      }
+      const char kind = pick_kind(rng);
+      s.insert(p, nested_text(kind, n));
+      return "inserted a value nested " + std::to_string(n) + " deep in '" + kind + "'";
     }
     case 4: {
       const std::size_t p = pos(), n = std::uniform_int_distribution<std::size_t>(1, 64)(rng);
@@ -325,10 +367,12 @@ TEST(Fuzz, SceneFilesEndInATypedErrorOrAValidScene) {
     const int rounds = std::uniform_int_distribution<int>(1, 4)(rng);
     std::string what = "scene mutation " + std::to_string(i) + " (seed " + std::to_string(seed()) + "):";
     for (int r = 0; r < rounds; ++r) what += " " + mutate_tree(doc, rng, names) + ";";
-    if (i % 4 == 3) {
-      // Through the file reader, with the text mutated too.
-      std::string text = doc.dump(1, ' ', false, json::error_handler_t::replace);
-      what += " " + mutate_text(text, rng);
+    std::string text = doc.dump(1, ' ', false, json::error_handler_t::replace);
+    const bool deep = expand_stand_ins(text);  // nesting deeper than a tree here may be: only as text
+    if (deep) what += " (nesting past " + std::to_string(kTreeDepth) + " levels, as text)";
+    if (i % 4 == 3 || deep) {
+      // Through the file reader; every fourth with the text mutated too.
+      if (i % 4 == 3) what += " " + mutate_text(text, rng);
       const std::string p = tmp / "scene.json";
       spill(p, text);
       trial(t, what, [&] { return round_trips(load_scene(p)); });
@@ -366,12 +410,21 @@ TEST(Fuzz, SetOverridesEndInATypedErrorOrAValidScene) {
     std::vector<std::string> ov;
     const int k = std::uniform_int_distribution<int>(1, 3)(rng);
     for (int r = 0; r < k; ++r) {
-      const std::string key = keys[std::uniform_int_distribution<std::size_t>(0, keys.size() - 1)(rng)];
-      const std::string v = values[std::uniform_int_distribution<std::size_t>(0, values.size() - 1)(rng)];
+      std::string key = keys[std::uniform_int_distribution<std::size_t>(0, keys.size() - 1)(rng)];
+      std::string v = values[std::uniform_int_distribution<std::size_t>(0, values.size() - 1)(rng)];
+      // One in ten: a value nested deep; one in twenty: a key path of as many parts.
+      const int deep = std::uniform_int_distribution<int>(0, 19)(rng);
+      if (deep < 2) v = nested_text(pick_kind(rng), nesting_depth(rng));
+      if (deep == 2) {
+        const std::size_t parts = nesting_depth(rng);
+        key.reserve(2 * parts);
+        for (std::size_t p = 1; p < parts; ++p) key += ".a";
+      }
       ov.push_back(std::uniform_int_distribution<int>(0, 9)(rng) == 0 ? key + v : key + "=" + v);
     }
     std::string what = "override " + std::to_string(i) + ":";
-    for (const std::string& o : ov) what += " --set " + o.substr(0, 60);
+    for (const std::string& o : ov)
+      what += " --set " + o.substr(0, 60) + (o.size() > 60 ? "... (" + std::to_string(o.size()) + " bytes)" : "");
     trial(t, what, [&] { return round_trips(scene_from_json(base, "tiny", ov)); });
   }
   report(t, "--set overrides", n);

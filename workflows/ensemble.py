@@ -11,7 +11,6 @@ each bed as a dot.
 `make ensemble` (N=5 SCALE=demo by default) runs the beds and then this.
 """
 import argparse
-import json
 import os
 import sqlite3
 import subprocess
@@ -21,6 +20,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+import json_read  # noqa: E402
 
 CASES = [("single_open", "single, open"), ("three_open", "three-pile centre, open"),
          ("three_closed", "three-pile centre, closed")]
@@ -33,7 +34,7 @@ def query(binary, index, *args):
     r = subprocess.run([binary, "--index", index, "--format", "json", *args], capture_output=True, text=True)
     if r.returncode != 0:
         sys.exit(f"ensemble.py: {' '.join([binary, *args])} failed (exit {r.returncode}): {r.stderr.strip()}")
-    return json.loads(r.stdout)
+    return json_read.loads(r.stdout, f"{binary} --index {index}")
 
 
 def interval(row, scale=1.0, digits=2):

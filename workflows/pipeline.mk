@@ -150,7 +150,7 @@ STAMPS := $(R)/shapes.stamp $(R)/bed.stamp $(foreach i,$(INSTALLS),$(R)/$(i)/ins
 stamps: $(STAMPS)
 
 # The report: Table 2 beside the study's, ratios, energy errors, wall times, figures.
-$(R)/report.md: $(LOADED) workflows/report.py workflows/figures/figures.py
+$(R)/report.md: $(LOADED) workflows/report.py workflows/figures/figures.py workflows/json_read.py
 	$(PYTHON) workflows/report.py --runs $(R) --index $(INDEX) --query $(B)/pilebed-query --out $@
 
 FORCE:

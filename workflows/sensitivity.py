@@ -35,6 +35,8 @@ import time
 
 import h5py
 
+import json_read
+
 # case: (pile layout, frozen plug while curing), as workflows/pipeline.mk runs them.
 CASES = {"single_open": ("single", False), "three_open": ("three", False), "three_closed": ("three", True)}
 
@@ -53,7 +55,7 @@ def run(cmd, log):
 def meta(path):
     with h5py.File(path, "r") as f:
         raw = f["/pilebed/stage/meta"][()]
-        return json.loads(raw.decode() if isinstance(raw, bytes) else raw)
+        return json_read.loads(raw, path, "/pilebed/stage/meta")
 
 
 def reported_at_01D(lm):
@@ -257,7 +259,7 @@ def main():
             os.makedirs(d, exist_ok=True)
             index = f"{d}/index.sqlite"
             timing = f"{d}/timing.json"
-            wall = json.load(open(timing)) if os.path.exists(timing) else {}
+            wall = json_read.load(timing) if os.path.exists(timing) else {}
             single = None
             if a.single_from:
                 other = f"{bed_dir}/sens/{a.single_from}/loaded.h5"

@@ -42,6 +42,8 @@ import subprocess
 import sys
 import time
 
+import json_read
+
 # case: (pile layout, installation folder, overrides of its cure), as workflows/cases.tsv has them.
 CASES = {
     "single_open": ("single", "single_open", []),
@@ -141,7 +143,7 @@ class Runner:
         self.log = f"{self.dir}/studies.log"
         self.last_line = ""
         sp = f"{self.dir}/stopped.json"
-        self.stopped = json.load(open(sp)) if os.path.exists(sp) else {}
+        self.stopped = json_read.load(sp) if os.path.exists(sp) else {}
 
     def sh(self, cmd):
         with open(self.log, "a") as f:
@@ -234,7 +236,7 @@ def base_scene(index, case, build):
     scene = {}
     for row in query(build, index, "sql", sql):
         sec, _, key = row["name"].partition(".")
-        v = json.loads(row["value"])
+        v = json_read.loads(row["value"], index, f"parameter {row['name']}")
         if key:
             scene.setdefault(sec, {})[key] = v
         else:
@@ -265,7 +267,7 @@ def run_studies(a):
         if n not in table:
             sys.exit(f"studies: --studies: expected some of {', '.join(table)}, not '{n}'")
     timing_path = f"{R.dir}/timing.json"
-    timing = json.load(open(timing_path)) if os.path.exists(timing_path) else {}
+    timing = json_read.load(timing_path) if os.path.exists(timing_path) else {}
     for n in names:
         first, variants, ref, _, _ = table[n]
         t0 = time.monotonic()
@@ -382,7 +384,7 @@ def report(a, R, table, timing):
     stopped = {}
     sp = f"{R.dir}/stopped.json"
     if os.path.exists(sp):
-        stopped = json.load(open(sp))
+        stopped = json_read.load(sp)
     reps = [abs(num(r["dR_t_vs_reference"])) for r in rows
             if r["study"] == "replicate" and num(r["dR_t_vs_reference"]) is not None]
     floor_rt = max(reps) if len(reps) > 1 else None
@@ -658,7 +660,7 @@ def main():
             R = Runner(a)
             table = studies_of_base(R, a.cases[0], a.build)
             tp = f"{R.dir}/timing.json"
-            timing = json.load(open(tp)) if os.path.exists(tp) else {}
+            timing = json_read.load(tp) if os.path.exists(tp) else {}
         else:
             R, table, timing = run_studies(a)
         report(a, R, table, timing)

@@ -19,7 +19,6 @@ deposition comes from the bed's own index.
 """
 import argparse
 import csv
-import json
 import math
 import os
 import shutil
@@ -29,6 +28,8 @@ import tempfile
 
 import h5py
 from scipy.stats import t as student_t
+
+import json_read
 
 CASES = ["single_open", "three_open", "three_closed"]
 STUDY = {"single_open": (28412, 25504, 2870), "three_open": (23054, 21360, 1503), "three_closed": (19185, 15400, 3785)}
@@ -135,7 +136,7 @@ def bed_record(folder, variant=None):
         rec["revision"] = f.attrs.get("git_revision", f.attrs.get("program_version", b"?"))
         rec["revision"] = rec["revision"].decode() if isinstance(rec["revision"], bytes) else str(rec["revision"])
         raw = f["/pilebed/stage/meta"][()]
-        meta = json.loads(raw.decode() if isinstance(raw, bytes) else raw)
+        meta = json_read.loads(raw, single, "/pilebed/stage/meta")
         rec["wall_model"] = meta.get("piles", {}).get("wall_model", "capsule")
     return rec
 

@@ -9,6 +9,7 @@
 
 #include "core/base/error.hpp"
 #include "core/engine/engine.hpp"
+#include "core/model/json_read.hpp"
 #include "core/io/checkpoint_parts.hpp"
 #include "core/io/h5.hpp"
 
@@ -505,7 +506,7 @@ StageState read_stage(const Group& m, const std::string& path) {
   const Group g = m.open_group("stage");
   const std::string meta = g.read_string("meta");
   try {
-    st.meta = nlohmann::json::parse(meta);
+    st.meta = parse_json(meta, path, "/pilebed/stage/meta");
   } catch (const nlohmann::json::exception& e) {
     throw InputError(path, "/pilebed/stage/meta", "a JSON document", e.what());
   }

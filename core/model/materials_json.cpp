@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/base/error.hpp"
+#include "core/model/json_read.hpp"
 #include "core/model/materials.hpp"
 #include "core/model/materials_parts.hpp"
 
@@ -136,6 +137,7 @@ nlohmann::json material_table_to_json(const MaterialTable& t) {
 }
 
 MaterialTable material_table_from_json(const nlohmann::json& j, const std::string& file, const std::string& path) {
+  check_json_depth(j, file, path);  // before any value is printed (a dump recurses once per level)
   const Reader r{file};
   r.object(j, path);
   const std::string source = r.string(j, path, "source");
@@ -210,7 +212,7 @@ MaterialTable material_table_from_json(const nlohmann::json& j, const std::strin
 MaterialTable material_table_from_json_text(const std::string& text, const std::string& file, const std::string& path) {
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(text);
+    j = parse_json(text, file, path);
   } catch (const nlohmann::json::exception& e) {  // malformed, or a number out of range (1e999)
     throw InputError(file, path, "valid JSON", e.what());
   }

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/base/error.hpp"
+#include "core/model/json_read.hpp"
 
 namespace pilebed {
 namespace {
@@ -271,7 +272,7 @@ std::vector<Outline> read_outlines_json(std::istream& in, const std::string& nam
   const std::string text = buf.str();
   json doc;
   try {
-    doc = json::parse(text);
+    doc = parse_json(text, name, "JSON");
   } catch (const json::parse_error& e) {
     // nlohmann reports a byte offset; a line number is what an editor needs.
     const std::size_t at = std::min<std::size_t>(e.byte, text.size());

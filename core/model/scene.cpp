@@ -8,6 +8,7 @@
 
 #include "core/base/digest.hpp"
 #include "core/base/error.hpp"
+#include "core/model/json_read.hpp"
 
 namespace pilebed {
 namespace {
@@ -66,17 +67,22 @@ void apply_override(json& j, const std::string& file, const std::string& ov) {
   if (eq == std::string::npos || eq == 0)
     throw InputError(file, "override '" + ov + "'", "the form section.key=value");
   const std::string path = ov.substr(0, eq), text = ov.substr(eq + 1);
-  json value;
-  try {
-    value = json::parse(text);
-  } catch (const json::exception&) {
-    value = text;  // a bare word: a string
-  }
-  json* node = &j;
   std::stringstream ss(path);
   std::string part;
   std::vector<std::string> parts;
   while (std::getline(ss, part, '.')) parts.push_back(part);
+  // Each part of the path is a level of objects; the scene as a whole is checked once every override is in.
+  if (parts.size() > kMaxJsonDepth)
+    throw InputError(file, "override of " + path.substr(0, 80), "a key path of at most " + std::to_string(kMaxJsonDepth) + " parts",
+                     std::to_string(parts.size()) + " parts");
+  json value;
+  try {
+    // Too deep is an error, not a bare word: parse_json's InputError is no json::exception.
+    value = parse_json(text, file, "override of " + path.substr(0, 80));
+  } catch (const json::exception&) {
+    value = text;  // a bare word: a string
+  }
+  json* node = &j;
   for (std::size_t i = 0; i + 1 < parts.size(); ++i) {
     if (!node->contains(parts[i])) (*node)[parts[i]] = json::object();
     node = &(*node)[parts[i]];
@@ -255,9 +261,12 @@ void check_ranges(const std::string& file, const Scene& s) {
 }
 
 Scene read_scene(const json& j0, const std::string& file, const std::vector<std::string>& overrides) {
+  // Before the copy: copying, dumping and comparing a tree recurse once per level.
+  check_json_depth(j0, file, "scene");
   json j = j0;
   if (!j.is_object()) throw InputError(file, "scene", "a JSON object");
   for (const std::string& ov : overrides) apply_override(j, file, ov);
+  if (!overrides.empty()) check_json_depth(j, file, "scene with its overrides");
   Scene s;
   s.source = file;
   Reader r{file, j};
@@ -289,11 +298,13 @@ Scene scene_from_json(const json& j, const std::string& file, const std::vector<
 }
 
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
-  std::ifstream in(path);
+  std::ifstream in(path, std::ios::binary);
   if (!in) throw InputError(path, "file", "a readable scene file (JSON)");
+  std::stringstream buf;
+  buf << in.rdbuf();
   json j;
   try {
-    j = json::parse(in);
+    j = parse_json(buf.str(), path, "JSON");
   } catch (const json::parse_error& e) {
     throw InputError(path, "JSON at byte " + std::to_string(e.byte), "well-formed JSON", e.what());
   } catch (const json::exception& e) {

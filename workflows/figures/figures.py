@@ -12,8 +12,8 @@ what is plotted, axes carry units, legends name the cases.
 
 Series names are documented in results_schema/checkpoint.md and the stage sources.
 """
-import json
 import os
+import sys
 
 import h5py
 import matplotlib
@@ -24,6 +24,9 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection
 import matplotlib.tri as mtri  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # workflows/: json_read
+import json_read  # noqa: E402
+
 CASES = [("single_open", "single, open"), ("three_open", "three-pile centre, open"),
          ("three_closed", "three-pile centre, closed (frozen plug)")]
 COLOURS = {"single_open": "tab:blue", "three_open": "tab:orange", "three_closed": "tab:green"}
@@ -33,7 +36,7 @@ def _state(path):
     """(meta dict, series dict) of a checkpoint's stage state."""
     with h5py.File(path, "r") as f:
         raw = f["/pilebed/stage/meta"][()]
-        meta = json.loads(raw.decode() if isinstance(raw, bytes) else raw)
+        meta = json_read.loads(raw, path, "/pilebed/stage/meta")
         series = {k: np.asarray(v[()]) for k, v in f["/pilebed/stage/series"].items()}
     return meta, series
 
