@@ -75,15 +75,29 @@ extern "C" void on_fatal(int sig) {
   std::raise(sig == SIGALRM ? SIGABRT : sig);
 }
 
-// Names the mutation on a crash or a hang of more than `seconds`.
+// Names the mutation on a crash or a hang of more than `seconds`. The handler runs on a stack of its own,
+// so that a stack overflow is named too; the handlers before (a sanitizer's) come back at scope exit.
 struct Watch {
+  static constexpr int kSignals[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGALRM};
+  std::vector<char> alt = std::vector<char>(1 << 16);
+  stack_t old_stack{};
+  struct sigaction old[std::size(kSignals)]{};
   explicit Watch(unsigned seconds) {
-    for (int s : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGALRM}) std::signal(s, on_fatal);
+    stack_t ss{};
+    ss.ss_sp = alt.data();
+    ss.ss_size = alt.size();
+    ::sigaltstack(&ss, &old_stack);
+    struct sigaction sa{};
+    sa.sa_handler = on_fatal;
+    sa.sa_flags = SA_ONSTACK;
+    sigemptyset(&sa.sa_mask);
+    for (std::size_t i = 0; i < std::size(kSignals); ++i) ::sigaction(kSignals[i], &sa, &old[i]);
     ::alarm(seconds);
   }
   ~Watch() {
     ::alarm(0);
-    for (int s : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGALRM}) std::signal(s, SIG_DFL);
+    for (std::size_t i = 0; i < std::size(kSignals); ++i) ::sigaction(kSignals[i], &old[i], nullptr);
+    ::sigaltstack(&old_stack, nullptr);
   }
 };
 
