@@ -9,6 +9,7 @@
 // PILEBED_FUZZ_SEED changes the draws. A failure names the mutation, so that it can be replayed.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <csignal>
 #include <cstdlib>
@@ -149,7 +150,10 @@ std::size_t nesting_depth(std::mt19937_64& rng) {
 }
 char pick_kind(std::mt19937_64& rng) { return std::uniform_int_distribution<int>(0, 1)(rng) ? '[' : '{'; }
 
+std::size_t g_deepest = 0;  // the deepest nesting written as text, for the report
+
 std::string nested_text(char kind, std::size_t depth) {
+  g_deepest = std::max(g_deepest, depth);
   std::string t;
   const std::string open = kind == '[' ? "[" : "{\"k\":";
   t.reserve(depth * (open.size() + 1) + 1);
@@ -376,6 +380,8 @@ TEST(Fuzz, SceneFilesEndInATypedErrorOrAValidScene) {
   std::mt19937_64 rng(seed());
   const long n = 10000L * scale();
   Tally t;
+  long deep_trials = 0;
+  g_deepest = 0;
   for (long i = 0; i < n; ++i) {
     json doc = bases[static_cast<std::size_t>(i) % bases.size()];
     const int rounds = std::uniform_int_distribution<int>(1, 4)(rng);
@@ -384,6 +390,7 @@ TEST(Fuzz, SceneFilesEndInATypedErrorOrAValidScene) {
     std::string text = doc.dump(1, ' ', false, json::error_handler_t::replace);
     const bool deep = expand_stand_ins(text);  // nesting deeper than a tree here may be: only as text
     if (deep) what += " (nesting past " + std::to_string(kTreeDepth) + " levels, as text)";
+    deep_trials += deep;
     if (i % 4 == 3 || deep) {
       // Through the file reader; every fourth with the text mutated too.
       if (i % 4 == 3) what += " " + mutate_text(text, rng);
@@ -395,6 +402,10 @@ TEST(Fuzz, SceneFilesEndInATypedErrorOrAValidScene) {
     }
   }
   report(t, "scene files", n);
+  std::printf("fuzz scene files: %ld with a value nested past %zu levels (as text), the deepest %zu levels\n",
+              deep_trials, kTreeDepth, g_deepest);
+  EXPECT_GT(deep_trials, n / 100) << "the draws must reach past the tree's depth";
+  EXPECT_GT(g_deepest, 500000u) << "the draws must reach a million levels";
   EXPECT_GT(t.refused, n / 4) << "most mutations should be refused";
   EXPECT_GT(t.accepted, 0) << "some mutations (unused keys' values, say) are harmless";
 }
