@@ -283,6 +283,49 @@ TEST_F(IndexTest, MigratesAVersion1Index) {
   EXPECT_EQ(count(again, "SELECT count(*) FROM schema_version"), kIndexSchemaVersion);
 }
 
+// Version 3 to 4 (one writer per output): runs remade with the statuses abandoned and superseded and the
+// columns output_file and replaced_by; every row kept as it was (a run left running by a killed stage of
+// an older build stays running: nothing told which file it wrote), the run ids going on past a deleted
+// run, the views answering as before, and the schema the same, object for object, as a fresh file's.
+TEST_F(IndexTest, MigratesAVersion3Index) {
+  const std::string old = file("v3.sqlite");
+  sqlite_script(old, "BEGIN;\n" + read_file(fs::path(PILEBED_SOURCE_DIR) / "tests" / "fixtures" / "index_v3.sql") + R"(
+INSERT INTO cases (case_id, name, scale) VALUES (1, 'single_open', 'tiny');
+INSERT INTO runs (run_id, case_id, stage, parent_run_id, status, started_at, ended_at, output_digest, output_path) VALUES
+  (1, NULL, 'deposit', NULL, 'ok', '2024-05-01T10:02:00.000Z', '2024-05-01T10:03:00.000Z', 'bed', 'bed.h5'),
+  (2, 1, 'load', 1, 'ok', '2024-05-01T10:08:00.000Z', '2024-05-01T10:09:00.000Z', 'l1', 'loaded.h5'),
+  (3, 1, 'load', 1, 'running', '2024-05-01T10:10:00.000Z', NULL, NULL, 'loaded.h5'),
+  (4, NULL, 'fit', NULL, 'failed', '2024-05-01T10:16:00.000Z', '2024-05-01T10:17:00.000Z', NULL, NULL);
+DELETE FROM runs WHERE run_id = 4;
+INSERT INTO capacities (run_id, pile_index, role, reported, kind, settlement_m, R_p, R_fi, W, R_s_direct, R_fe) VALUES
+  (2, 0, 'single', 1, 'at_0.1D', 0.075, 2.5e7, 2.0e6, 1.0e6, 2.9e6, 5.0e5);
+INSERT INTO study_runs (run_id, study, variant, value, reference) VALUES (2, 'load_rate', 'v0.3', 0.3, 1);
+COMMIT;
+)");
+  ASSERT_EQ(sqlite_value(old, "SELECT MAX(version) FROM schema_version"), "3");
+  Index ix(old);
+  EXPECT_EQ(ix.schema_version(), kIndexSchemaVersion);
+  {
+    Index fresh(file("fresh.sqlite"));
+    EXPECT_EQ(schema_objects(ix), schema_objects(fresh));
+  }
+  const Table runs = ix.query("SELECT run_id, status, output_path, output_file, replaced_by FROM runs ORDER BY run_id");
+  ASSERT_EQ(runs.rows.size(), 3u);
+  EXPECT_EQ(cell(runs, 1, "status"), "ok");
+  EXPECT_EQ(cell(runs, 2, "status"), "running");
+  EXPECT_EQ(cell(runs, 2, "output_path"), "loaded.h5");
+  EXPECT_EQ(cell(runs, 2, "output_file"), "NULL");
+  EXPECT_EQ(cell(runs, 2, "replaced_by"), "NULL");
+  EXPECT_NEAR(number(ix.query("SELECT R_p FROM table2"), 0, "R_p"), 2.5e7, 1e-6);
+  EXPECT_EQ(cell(ix.query("SELECT runs FROM study_variants"), 0, "runs"), "1");
+  // New rows: the next id follows the deleted run 4, and the new statuses are taken.
+  RunRecord next = run_of(Stage::load, 1, case_of("single_open"));
+  next.output_file = "/runs/tiny/single_open/loaded.h5";
+  EXPECT_EQ(ix.begin_run(next), 5);
+  EXPECT_EQ(ix.begin_run(next), 6);
+  EXPECT_EQ(cell(ix.query("SELECT status FROM runs WHERE run_id = 5"), 0, "status"), "abandoned");
+}
+
 // A version 1 file whose rows break a foreign key (written with the keys off) cannot be migrated: the
 // check before the commit refuses it, naming the file, and leaves it at version 1 as it was.
 TEST_F(IndexTest, AMigrationThatFailsLeavesTheFileAtItsVersion) {

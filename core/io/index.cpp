@@ -10,6 +10,8 @@ namespace {
 RunStatus status_from_string(std::string_view s) {
   if (s == "ok") return RunStatus::ok;
   if (s == "failed") return RunStatus::failed;
+  if (s == "abandoned") return RunStatus::abandoned;
+  if (s == "superseded") return RunStatus::superseded;
   return RunStatus::running;
 }
 
@@ -31,6 +33,8 @@ std::string_view to_string(RunStatus s) {
     case RunStatus::running: return "running";
     case RunStatus::ok: return "ok";
     case RunStatus::failed: return "failed";
+    case RunStatus::abandoned: return "abandoned";
+    case RunStatus::superseded: return "superseded";
   }
   return "?";
 }
@@ -80,8 +84,8 @@ std::int64_t Index::begin_run(const RunRecord& run) {
   if (run.case_record) case_id = impl_->case_id_of(*run.case_record);
   Stmt s(*impl_,
          "INSERT INTO runs (case_id, stage, parent_run_id, input_digest, output_digest, output_path, threads,"
-         " program_version, git_revision, seed, scene_digest, steps, message)"
-         " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+         " program_version, git_revision, seed, scene_digest, steps, message, output_file)"
+         " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
          "runs");
   s.bind(1, case_id)
       .bind(2, run.stage)
@@ -95,15 +99,26 @@ std::int64_t Index::begin_run(const RunRecord& run) {
       .bind(10, run.seed)
       .bind(11, run.scene_digest)
       .bind(12, run.steps)
-      .bind(13, run.message);
+      .bind(13, run.message)
+      .bind(14, run.output_file);
   s.run();
   const std::int64_t id = sqlite3_last_insert_rowid(impl_->db);
+  if (!run.output_file.empty()) {
+    Stmt a(*impl_,
+           "UPDATE runs SET status = 'abandoned', replaced_by = ?1, ended_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),"
+           " message = COALESCE(message, 'its process ended before it finished: still running when run ' || ?1 ||"
+           " ' of its output started')"
+           " WHERE output_file = ?2 AND status = 'running' AND run_id <> ?1",
+           "runs");
+    a.bind(1, id).bind(2, run.output_file);
+    a.run();
+  }
   tx.commit();
   return id;
 }
 
 void Index::finish_run(std::int64_t run_id, RunStatus status, const RunFinish& result) {
-  if (status == RunStatus::running)
+  if (status != RunStatus::ok && status != RunStatus::failed)
     throw Error(impl_->path + ": finish_run: run " + std::to_string(run_id) + " must end ok or failed");
   Transaction tx(*this);
   Stmt s(*impl_,
@@ -125,6 +140,11 @@ void Index::finish_run(std::int64_t run_id, RunStatus status, const RunFinish& r
     q.bind(1, run_id);
     if (!q.step()) throw InputError(impl_->path, "run_id", "an existing run", std::to_string(run_id));
     throw InputError(impl_->path, "runs.status", "run " + std::to_string(run_id) + " to be running", q.text(0));
+  }
+  if (status == RunStatus::ok) {
+    Stmt f(*impl_, "SELECT output_file FROM runs WHERE run_id = ?1", "runs");
+    f.bind(1, run_id);
+    if (f.step() && !f.null(0)) impl_->settle_output_file(f.text(0));
   }
   tx.commit();
 }
@@ -248,7 +268,8 @@ std::vector<RunRecord> Index::lineage(std::int64_t run_id) const {
          "  WHERE r.parent_run_id IS NOT NULL)"
          " SELECT r.run_id, c.name, c.scale, c.description, r.stage, r.parent_run_id, r.input_digest,"
          "  r.output_digest, r.output_path, r.status, r.started_at, r.ended_at, r.wall_time_s, r.steps,"
-         "  r.threads, r.program_version, r.git_revision, r.seed, r.scene_digest, r.message"
+         "  r.threads, r.program_version, r.git_revision, r.seed, r.scene_digest, r.message, r.output_file,"
+         "  r.replaced_by"
          " FROM chain JOIN runs r ON r.run_id = chain.run_id LEFT JOIN cases c ON c.case_id = r.case_id"
          " ORDER BY chain.depth",
          "runs");
@@ -274,6 +295,8 @@ std::vector<RunRecord> Index::lineage(std::int64_t run_id) const {
     r.seed = s.opt<std::int64_t>(17);
     r.scene_digest = s.text(18);
     r.message = s.text(19);
+    r.output_file = s.text(20);
+    r.replaced_by = s.opt<std::int64_t>(21);
     out.push_back(std::move(r));
   }
   if (out.empty()) throw InputError(impl_->path, "run_id", "an existing run", std::to_string(run_id));
@@ -282,7 +305,8 @@ std::vector<RunRecord> Index::lineage(std::int64_t run_id) const {
 
 std::optional<std::int64_t> Index::find_run_by_output(const std::string& digest) const {
   Stmt s(*impl_,
-         "SELECT run_id FROM runs WHERE output_digest = ?1 AND status = 'ok' ORDER BY run_id DESC LIMIT 1",
+         "SELECT run_id FROM runs WHERE output_digest = ?1 AND status IN ('ok', 'superseded')"
+         " ORDER BY status = 'ok' DESC, run_id DESC LIMIT 1",
          "runs");
   s.bind(1, digest);
   if (!s.step()) return std::nullopt;

@@ -26,12 +26,15 @@
 namespace pilebed {
 
 // The schema version this build writes (results_schema/index.md, "Changing the schema").
-inline constexpr int kIndexSchemaVersion = 3;
+inline constexpr int kIndexSchemaVersion = 4;
 
 // The stages of this build's pipeline. The index takes any stage name (check_stage_name): a new stage
 // needs no schema change, and these are only the names the stage executables record.
 enum class Stage { fit, deposit, install, cure, load };
-enum class RunStatus { running, ok, failed };
+// abandoned: a run killed while running, found so by the next run of its output (which holds the output's
+// lock, so the first one's process is gone); superseded: an ok run whose output a later ok run of the same
+// file replaced. Both name that run (RunRecord::replaced_by).
+enum class RunStatus { running, ok, failed, abandoned, superseded };
 // at_0_1D: at settlement 0.1 D (the design criterion); max: where R_t is largest over the loading.
 enum class CapacityKind { at_0_1D, max };
 
@@ -60,6 +63,9 @@ struct RunRecord {
   std::string input_digest;
   std::string output_digest;
   std::string output_path;
+  // output_path made absolute and normal (the stage's lock guards this file): begin_run marks the runs of
+  // it still `running` abandoned, and an ok finish_run supersedes its earlier ok runs. Empty: neither.
+  std::string output_file;
   RunStatus status = RunStatus::running;   // begin_run always starts `running`
   std::string started_at;                  // ISO-8601 UTC, set by the index
   std::string ended_at;                    // set by finish_run
@@ -71,6 +77,7 @@ struct RunRecord {
   std::optional<std::int64_t> seed;
   std::string scene_digest;
   std::string message;                     // why a run failed
+  std::optional<std::int64_t> replaced_by;  // abandoned or superseded: the run that replaced it
 };
 
 // What finish_run records; empty/none leaves what begin_run stored.
@@ -191,9 +198,12 @@ class Index {
   };
 
   // Records a new run, status running; creates its case if new. Returns the run id. InputError naming the
-  // index and "runs.stage" for a stage name check_stage_name refuses.
+  // index and "runs.stage" for a stage name check_stage_name refuses. With run.output_file, the runs of
+  // that file still `running` become abandoned, replaced by this one: the caller holds the file's lock
+  // (OutputLock), so their processes are gone.
   std::int64_t begin_run(const RunRecord& run);
-  // status must be ok or failed; the run must be running.
+  // status must be ok or failed; the run must be running. An ok run of an output_file supersedes the
+  // file's other ok runs (the one that ended last stays ok).
   void finish_run(std::int64_t run_id, RunStatus status, const RunFinish& result = {});
   void add_parameters(std::int64_t run_id, const std::vector<Parameter>& parameters);
   void add_capacities(std::int64_t run_id, const std::vector<Capacity>& capacities);
@@ -208,7 +218,8 @@ class Index {
   // The run and its ancestors, the run first, the root (no parent) last.
   std::vector<RunRecord> lineage(std::int64_t run_id) const;
   // The newest successful run that wrote a file with this digest: how a stage finds its parent run
-  // from the parent digest recorded in its input checkpoint.
+  // from the parent digest recorded in its input checkpoint. An ok run before a superseded one (a
+  // superseded run did write that file; a child that read it before the later run replaced it is its).
   std::optional<std::int64_t> find_run_by_output(const std::string& digest) const;
 
   // One SQL statement; `params` bind to ?1, ?2, ... as text. Bad SQL is an InputError, and so is a
@@ -217,8 +228,8 @@ class Index {
   Table query(std::string_view sql, const std::vector<std::string>& params = {}) const;
 
   // What merge_records did: how many runs it copied, how many the index already held (records merged
-  // before), and how many it left out because their record still says `running` (attempts killed before
-  // they finished, whose job was then run again).
+  // before), and how many it left out because their record still says `running` or `abandoned` (attempts
+  // killed before they finished, whose job was then run again).
   struct MergeSummary {
     int records = 0;
     int runs_added = 0;
@@ -226,8 +237,10 @@ class Index {
     int attempts_left_out = 0;
   };
   // Folds records (files written with Mode::record, or any index of this version) into this index, all
-  // of them in one transaction. A run is identified by stage, case and output digest (a failed run, which
-  // has none, by stage, case, input digest and start time), so merging a record twice adds nothing. Run
+  // of them in one transaction. A run is identified by stage, case, output path, input digest and start
+  // time, whatever it ended as (never by the bytes it wrote: two runs may write equal files), so merging a
+  // record twice adds nothing. Of the ok runs of one output file the one that ended last stays ok, the
+  // others become superseded, as finish_run does it. Run
   // and case ids are given anew; a run's parent is the newest ok run whose output digest is the run's
   // input digest, found in this index as the stages find it when writing directly, and records are taken
   // parents first. Every record is checked before anything is written, and an InputError names the first

@@ -13,7 +13,7 @@ namespace {
 struct RecordRun {
   std::size_t record = 0;  // position in the list of records
   std::int64_t run_id = 0;  // its id in the record
-  std::string stage, status, input_digest, output_digest, started_at;
+  std::string stage, status, input_digest, output_digest, output_path, output_file, started_at;
   std::optional<CaseRecord> case_record;
 };
 
@@ -39,7 +39,7 @@ void copy_rows(const Connection& from, std::int64_t from_id, std::string_view se
 std::vector<RecordRun> parents_first(std::vector<RecordRun> runs, const std::vector<std::string>& records) {
   std::map<std::string, std::vector<std::size_t>> producers;  // output digest -> ok runs that wrote it
   for (std::size_t i = 0; i < runs.size(); ++i)
-    if (runs[i].status == "ok") producers[runs[i].output_digest].push_back(i);
+    if (runs[i].status == "ok" || runs[i].status == "superseded") producers[runs[i].output_digest].push_back(i);
   std::vector<std::size_t> waiting(runs.size(), 0);
   std::vector<std::vector<std::size_t>> children(runs.size());
   for (std::size_t i = 0; i < runs.size(); ++i) {
@@ -82,7 +82,7 @@ namespace {
 
 // A record opened read-only: refused when its job left an unfinished transaction or the file is damaged;
 // its finished runs, each checked (a known stage, an ok run's digest, an ok load's capacities); `running`
-// counts the attempts its job never finished.
+// counts the attempts its job never finished (still running, or abandoned by the job's next attempt).
 std::vector<RecordRun> read_record(const Connection& rec, const std::string& path, std::size_t k, int& running) {
   {
     Stmt q(rec, "PRAGMA quick_check", "quick_check");
@@ -91,7 +91,8 @@ std::vector<RecordRun> read_record(const Connection& rec, const std::string& pat
   }
   Stmt s(rec,
          "SELECT r.run_id, r.stage, r.status, r.input_digest, r.output_digest, r.started_at, c.name, c.scale,"
-         " c.description, (SELECT count(*) FROM capacities k WHERE k.run_id = r.run_id)"
+         " c.description, (SELECT count(*) FROM capacities k WHERE k.run_id = r.run_id), r.output_path,"
+         " r.output_file"
          " FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id ORDER BY r.run_id",
          "runs");
   std::vector<RecordRun> runs;
@@ -106,15 +107,18 @@ std::vector<RecordRun> read_record(const Connection& rec, const std::string& pat
     r.output_digest = s.text(4);
     r.started_at = s.text(5);
     if (!s.null(6)) r.case_record = CaseRecord{s.text(6), s.text(7), s.text(8)};
-    if (r.status == "running") {
+    r.output_path = s.text(10);
+    r.output_file = s.text(11);
+    if (r.status == "running" || r.status == "abandoned") {
       ++running;
       continue;
     }
     const std::string field = "runs[run_id " + std::to_string(r.run_id) + "].";
     check_stage_name(r.stage, path, field + "stage");
-    if (r.status == "ok" && r.output_digest.empty())
+    const bool wrote = r.status == "ok" || r.status == "superseded";
+    if (wrote && r.output_digest.empty())
       throw InputError(path, field + "output_digest", "the digest of the file an ok run wrote", "none");
-    if (r.status == "ok" && r.stage == "load" && s.integer(9) == 0)
+    if (wrote && r.stage == "load" && s.integer(9) == 0)
       throw InputError(path, field + "capacities", "the capacities an ok load run records", "none");
     runs.push_back(std::move(r));
   }
@@ -125,20 +129,16 @@ std::vector<RecordRun> read_record(const Connection& rec, const std::string& pat
   return runs;
 }
 
-// Merged before? An ok run by what it wrote; a failed one, which wrote nothing, by what it read and when it
-// started.
+// Merged before? One rule for every run, whatever it ended as: the same stage and case, writing the same
+// path, from the same input, started at the same moment (to the millisecond; one writer per output means
+// no two runs of a path start together). Never by what it wrote alone: two runs that wrote equal bytes
+// (two beds' fits, the same outlines) are two runs, as they are in an index the stages write directly.
 bool merged_before(const Connection& into, const RecordRun& r, std::optional<std::int64_t> case_id) {
   Stmt q(into,
-         r.status == "ok"
-             ? "SELECT run_id FROM runs WHERE stage = ?1 AND case_id IS ?2 AND output_digest = ?3 AND status = 'ok'"
-             : "SELECT run_id FROM runs WHERE stage = ?1 AND case_id IS ?2 AND input_digest IS ?4"
-               " AND started_at = ?5 AND status = 'failed'",
+         "SELECT run_id FROM runs WHERE stage = ?1 AND case_id IS ?2 AND output_path IS ?3 AND input_digest IS ?4"
+         " AND started_at = ?5 AND status NOT IN ('running', 'abandoned')",
          "runs");
-  q.bind(1, r.stage).bind(2, case_id);
-  if (r.status == "ok")
-    q.bind(3, r.output_digest);
-  else
-    q.bind(4, r.input_digest).bind(5, r.started_at);
+  q.bind(1, r.stage).bind(2, case_id).bind(3, r.output_path).bind(4, r.input_digest).bind(5, r.started_at);
   return q.step();
 }
 
@@ -148,17 +148,22 @@ std::int64_t copy_run(const Connection& from, const std::string& path, const Rec
                       std::optional<std::int64_t> case_id, std::optional<std::int64_t> parent) {
   Stmt src(from,
            "SELECT stage, input_digest, output_digest, output_path, status, started_at, ended_at, wall_time_s, steps,"
-           " threads, program_version, git_revision, seed, scene_digest, message FROM runs WHERE run_id = ?1",
+           " threads, program_version, git_revision, seed, scene_digest, message, output_file FROM runs"
+           " WHERE run_id = ?1",
            "runs");
   src.bind(1, r.run_id);
   if (!src.step()) throw InputError(path, "runs", "run " + std::to_string(r.run_id) + " while the merge reads it");
   Stmt ins(into,
            "INSERT INTO runs (case_id, parent_run_id, stage, input_digest, output_digest, output_path, status,"
            " started_at, ended_at, wall_time_s, steps, threads, program_version, git_revision, seed, scene_digest,"
-           " message) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17)",
+           " message, output_file) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17,"
+           " ?18)",
            "runs");
   ins.bind(1, case_id).bind(2, parent);
-  for (int c = 0; c < 15; ++c) ins.bind_value(c + 3, sqlite3_column_value(src.get(), c));
+  for (int c = 0; c < 16; ++c) ins.bind_value(c + 3, sqlite3_column_value(src.get(), c));
+  // A run its record shows superseded comes in ok: which run of a file stays ok is settled over the
+  // whole index once every record is in (settle_output_file), by the rule a stage's finish applies.
+  if (r.status == "superseded") ins.bind(7, std::string("ok"));
   ins.run();
   const std::int64_t id = sqlite3_last_insert_rowid(into.db);
   copy_rows(from, r.run_id, "SELECT name, value, unit FROM parameters WHERE run_id = ?1 ORDER BY rowid", into, id,
@@ -211,6 +216,7 @@ Index::MergeSummary Index::merge_records(const std::vector<std::string>& records
   sum.records = static_cast<int>(records.size());
 
   Transaction tx(*this);
+  std::set<std::string> files;  // the output files of the runs copied that wrote one
   for (const RecordRun& r : parents_first(std::move(runs), records)) {
     std::optional<std::int64_t> case_id;
     if (r.case_record) case_id = impl_->case_id_of(*r.case_record);
@@ -221,8 +227,10 @@ Index::MergeSummary Index::merge_records(const std::vector<std::string>& records
     const std::optional<std::int64_t> parent =
         r.input_digest.empty() ? std::nullopt : find_run_by_output(r.input_digest);
     copy_run(*opened[r.record]->impl_, records[r.record], r, *impl_, case_id, parent);
+    if (r.status != "failed" && !r.output_file.empty()) files.insert(r.output_file);
     ++sum.runs_added;
   }
+  for (const std::string& f : files) impl_->settle_output_file(f);
   tx.commit();
   return sum;
 }

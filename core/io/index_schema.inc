@@ -4,7 +4,7 @@
 // tests/test_index.cpp (IndexSchema.EmbeddedEqualsFile) fails while the two differ.
 // A raw string literal that core/io/index.cpp includes: no build step, hence no CMake change.
 //
-R"pilebed_sql(-- pilebed results index, schema version 3. Documented in results_schema/index.md.
+R"pilebed_sql(-- pilebed results index, schema version 4. Documented in results_schema/index.md.
 --
 -- This file is the whole current schema: a fresh index is made by running it once, inside one
 -- transaction, by core/io/index.cpp (which embeds a copy: core/io/index_schema.inc, checked against this
@@ -20,7 +20,7 @@ CREATE TABLE schema_version (
   version    INTEGER PRIMARY KEY,             -- one row per version applied; the index is at MAX(version)
   applied_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
 );
-INSERT INTO schema_version (version) VALUES (3);
+INSERT INTO schema_version (version) VALUES (4);
 
 -- A case is one branch of the study at one scale; its runs share the case's meaning, not a bed.
 CREATE TABLE cases (
@@ -35,6 +35,10 @@ CREATE TABLE cases (
 -- number can be walked back to the bed and the outlines. A parent is always older (smaller id) than its
 -- child, which keeps the lineage acyclic without a trigger. AUTOINCREMENT: ids are written into
 -- checkpoints, so an id must never be handed out twice, even after rows are deleted.
+-- One writer per output (the stage's lock, results_schema/index.md "One writer per output"): a run
+-- still `running` when another run of its output_file starts was killed, and becomes `abandoned`,
+-- replaced_by the new run; an `ok` run becomes `superseded`, replaced_by the run of its output_file that
+-- finished last, so at most one `ok` run describes each file.
 CREATE TABLE runs (
   run_id          INTEGER PRIMARY KEY AUTOINCREMENT,
   case_id         INTEGER REFERENCES cases (case_id),   -- NULL for runs every case shares (fit, deposit)
@@ -43,7 +47,8 @@ CREATE TABLE runs (
   input_digest    TEXT,
   output_digest   TEXT,
   output_path     TEXT,
-  status          TEXT NOT NULL DEFAULT 'running' CHECK (status IN ('running', 'ok', 'failed')),
+  status          TEXT NOT NULL DEFAULT 'running'
+                  CHECK (status IN ('running', 'ok', 'failed', 'abandoned', 'superseded')),
   started_at      TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
   ended_at        TEXT,
   wall_time_s     REAL,
@@ -54,11 +59,16 @@ CREATE TABLE runs (
   seed            INTEGER,
   scene_digest    TEXT,
   message         TEXT,                                  -- why a run failed; free text otherwise
+  output_file     TEXT,                                  -- output_path made absolute and normal: the file the run's lock guards
+  replaced_by     INTEGER REFERENCES runs (run_id),      -- abandoned: the run that started over; superseded: the later run
   CHECK (parent_run_id IS NULL OR parent_run_id < run_id),
-  CHECK ((status = 'running') = (ended_at IS NULL))
+  CHECK ((status = 'running') = (ended_at IS NULL)),
+  CHECK ((status IN ('abandoned', 'superseded')) = (replaced_by IS NOT NULL)),
+  CHECK (replaced_by IS NULL OR replaced_by <> run_id)
 );
 CREATE INDEX runs_by_parent ON runs (parent_run_id);
 CREATE INDEX runs_by_output ON runs (output_digest);
+CREATE INDEX runs_by_output_file ON runs (output_file);
 CREATE INDEX runs_by_case_stage ON runs (case_id, stage);
 
 CREATE TABLE parameters (

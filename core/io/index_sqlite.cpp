@@ -11,12 +11,15 @@ constexpr std::string_view kSchemaSql =
 // kMigrations[v - 1] upgrades an index from version v to v + 1, inside the transaction that also records
 // the new version; each is a copy of results_schema/migrations/<v>_to_<v+1>.sql, embedded the way the
 // schema is.
-constexpr std::array<std::string_view, 2> kMigrations{
+constexpr std::array<std::string_view, 3> kMigrations{
     std::string_view{
 #include "index_migration_1_to_2.inc"
     },
     std::string_view{
 #include "index_migration_2_to_3.inc"
+    },
+    std::string_view{
+#include "index_migration_3_to_4.inc"
     },
 };
 static_assert(kMigrations.size() == kIndexSchemaVersion - 1,

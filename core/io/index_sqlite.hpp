@@ -260,6 +260,20 @@ struct Index::Impl : index_sql::Connection {
     st.step();
     return st.integer(0);
   }
+
+  // One ok run per file (results_schema/index.md, "One writer per output"): of the ok runs of
+  // `output_file`, the one that ended last (then the larger id) stays ok and the others become superseded,
+  // replaced_by it. What a stage's finish_run and a merge both apply, so the two agree.
+  void settle_output_file(const std::string& output_file) const {
+    index_sql::Stmt st(*this,
+            "WITH winner AS (SELECT run_id FROM runs WHERE output_file = ?1 AND status = 'ok'"
+            "  ORDER BY ended_at DESC, run_id DESC LIMIT 1)"
+            " UPDATE runs SET status = 'superseded', replaced_by = (SELECT run_id FROM winner)"
+            " WHERE output_file = ?1 AND status = 'ok' AND run_id <> (SELECT run_id FROM winner)",
+            "runs");
+    st.bind(1, output_file);
+    st.run();
+  }
 };
 
 }  // namespace pilebed
