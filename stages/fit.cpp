@@ -48,6 +48,7 @@ struct Options {
   int restarts = FitOptions{}.restarts;
   int threads = 0;
   std::string share_cores;         // --share-cores
+  bool wait = false;               // --wait for another run of the same --out
 };
 
 constexpr int kDefaultGrains = 50;
@@ -152,6 +153,7 @@ std::int64_t begin_index_row(Index& index, const Options& cli, const ShapeSet& s
   r.stage = to_string(Stage::fit);
   r.input_digest = set.source_digest;
   r.output_path = cli.out;
+  r.output_file = output_file_of(cli.out);
   r.threads = threads;
   r.program_version = kProgramVersion;
   r.git_revision = kGitRevision;
@@ -213,9 +215,14 @@ int run(const Options& cli) {
   } leave_at_end;
   // Refuse an unwritable output before any work: no wasted fits, no partial files.
   h5::check_output_path(cli.out);
+  // One writer per output (the lock is let go when run() returns, after the rename).
+  bool removed_finishing = false;
+  const std::unique_ptr<OutputLock> lock = lock_output("fit", cli.out, cli.wait, &removed_finishing);
   std::string logpath = cli.log;
   if (logpath.empty()) logpath = std::filesystem::path(cli.out).replace_extension(".log").string();
   RunLog log(logpath, "fit", t0, /*append=*/false);
+  if (removed_finishing) log("removed ." + std::filesystem::path(cli.out).filename().string() +
+                             ".finishing, left by an interrupted run");
 
   FitOptions fopt;
   fopt.seed = cli.seed;
@@ -316,6 +323,9 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber);
   app.add_option("--share-cores", cli.share_cores,
                  "share the machine's cores with the other stages that name this folder (results do not depend on it)");
+  app.add_flag("--wait", cli.wait,
+               "another run writing the same --out: wait for it to end, then run (without: refused at once, exit 2, "
+               "naming it)");
   app.set_version_flag("--version", std::string(kProgramVersion) + " (" + kGitRevision + ")");
   try {
     app.parse(argc, argv);

@@ -32,14 +32,14 @@ Table lineage_table(const std::vector<pilebed::RunRecord>& runs) {
   Table t;
   t.columns = {"run_id", "stage", "case_name", "scale", "parent_run_id", "status", "started_at", "ended_at",
                "wall_time_s", "steps", "threads", "seed", "git_revision", "input_digest", "output_digest",
-               "output_path", "message"};
+               "output_path", "message", "replaced_by"};
   for (const auto& r : runs) {
     t.rows.push_back({number(std::optional<std::int64_t>(r.run_id)), text(r.stage),
                       text(r.case_record ? r.case_record->name : ""), text(r.case_record ? r.case_record->scale : ""),
                       number(r.parent_run_id), text(std::string(to_string(r.status))), text(r.started_at),
                       text(r.ended_at), number(r.wall_time_s), number(r.steps), number(r.threads), number(r.seed),
                       text(r.git_revision), text(r.input_digest), text(r.output_digest), text(r.output_path),
-                      text(r.message)});
+                      text(r.message), number(r.replaced_by)});
   }
   return t;
 }
@@ -91,6 +91,7 @@ struct QueryCli {
   std::string stage, case_name, status, study, statement;
   std::int64_t run_id = 0;
   bool ensemble = false;
+  bool all = false;
   CLI::App *runs = nullptr, *cases = nullptr, *lineage = nullptr, *table2 = nullptr, *ratios = nullptr,
            *studies = nullptr, *costs = nullptr, *sql = nullptr;
 };
@@ -105,7 +106,10 @@ void add_options(CLI::App& app, QueryCli& q) {
   q.runs = app.add_subcommand("runs", "runs, oldest first");
   q.runs->add_option("--stage", q.stage, "only this stage (fit, deposit, install, cure, load, or another name the index holds)");
   q.runs->add_option("--case", q.case_name, "only this case (e.g. single_open)");
-  q.runs->add_option("--status", q.status, "only this status (running, ok, failed)");
+  q.runs->add_option("--status", q.status, "only this status (running, ok, failed, superseded, abandoned)");
+  q.runs->add_flag("--all", q.all,
+                   "the abandoned attempts too (runs whose process ended unfinished, each replaced by the run that "
+                   "started over on its output; hidden unless asked for, here or by --status abandoned)");
   q.cases = app.add_subcommand("cases", "cases with their number of runs");
   q.lineage = app.add_subcommand("lineage", "a run and its ancestors, back to the root");
   q.lineage->add_option("RUN_ID", q.run_id, "run id")->required();
@@ -134,11 +138,12 @@ Table run_query(const Index& index, const QueryCli& q) {
     if (!q.stage.empty()) check_stage_name(q.stage, "--stage");
     return index.query(
         "SELECT r.run_id, r.stage, c.name AS case_name, c.scale, r.parent_run_id, r.status, r.started_at,"
-        " r.wall_time_s, r.steps, r.threads, r.output_path"
+        " r.wall_time_s, r.steps, r.threads, r.output_path, r.replaced_by"
         " FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id"
         " WHERE (?1 = '' OR r.stage = ?1) AND (?2 = '' OR c.name = ?2) AND (?3 = '' OR r.status = ?3)"
+        " AND (?4 = '1' OR ?3 = 'abandoned' OR r.status <> 'abandoned')"
         " ORDER BY r.run_id",
-        {q.stage, q.case_name, q.status});
+        {q.stage, q.case_name, q.status, q.all ? "1" : "0"});
   }
   if (*q.cases)
     return index.query(

@@ -65,7 +65,7 @@ INSTALL_CMD  = $(B)/pilebed-install --in $(R)/bed.h5 $(COMMON) --out $@ --resume
 CURE_CMD     = $(B)/pilebed-cure --in $< $(COMMON) --out $@ --resume
 LOAD_CMD     = $(B)/pilebed-load --in $< $(COMMON) --out $@ --resume
 
-.PHONY: all report loaded stamps FORCE
+.PHONY: all report loaded stamps clean FORCE
 all: report
 report: $(R)/report.md
 
@@ -152,5 +152,16 @@ stamps: $(STAMPS)
 # The report: Table 2 beside the study's, ratios, energy errors, wall times, figures.
 $(R)/report.md: $(LOADED) workflows/report.py workflows/figures/figures.py
 	$(PYTHON) workflows/report.py --runs $(R) --index $(INDEX) --query $(B)/pilebed-query --out $@
+
+# What interrupted stages left beside their outputs, never a result nor a rolling checkpoint (a stage
+# resumes from those): `.<name>.finishing` (killed between its renames) and `.<name>.lock` (its holder
+# killed: the next run takes such a lock over anyway). Each is removed only under the output's lock, as
+# a stage takes it (flock, then the file removed while held), so a stage running now keeps its own; the
+# next run of an output removes a `.finishing` it finds too.
+clean:
+	@find $(R) -name '.*.finishing' -prune -print 2>/dev/null | while read -r f; do \
+	  flock -n "$${f%.finishing}.lock" rm -rf "$$f" "$${f%.finishing}.lock" && echo "removed $$f"; done; true
+	@find $(R) -name '.*.lock' -type f 2>/dev/null | while read -r f; do \
+	  flock -n "$$f" rm -f "$$f" && echo "removed $$f"; done; true
 
 FORCE:

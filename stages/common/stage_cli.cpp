@@ -65,6 +65,29 @@ void fsync_folder(const std::filesystem::path& dir) {
 
 }  // namespace
 
+std::unique_ptr<OutputLock> lock_output(const std::string& stage, const std::string& out, bool wait,
+                                        bool* removed_finishing) {
+  auto lock = std::make_unique<OutputLock>(out, stage, wait, [&](const std::string& holder) {
+    std::cerr << "[" << stage << "] waiting for the run that holds " << out << ": " << holder << "\n";
+  });
+  std::error_code ec;
+  const std::filesystem::path finishing = finishing_dir_for(out);
+  const bool there = std::filesystem::exists(std::filesystem::symlink_status(finishing, ec));
+  if (there) {
+    std::filesystem::remove_all(finishing, ec);
+    if (ec) throw Error(finishing.string() + ": cannot remove what an interrupted run left: " + ec.message());
+  }
+  if (removed_finishing) *removed_finishing = there;
+  return lock;
+}
+
+std::string output_file_of(const std::string& out) {
+  std::error_code ec;
+  std::filesystem::path p = std::filesystem::weakly_canonical(std::filesystem::absolute(out), ec);
+  if (ec) p = std::filesystem::absolute(out).lexically_normal();
+  return p.string();
+}
+
 void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input) {
   app.add_option("--scene", opt.scene_path, "scene file (JSON); default: the study-scale scene");
   app.add_option("--set", opt.overrides, "override a scene value: section.key=value (repeatable)");
@@ -84,6 +107,9 @@ void add_stage_options(CLI::App& app, StageOptions& opt, bool needs_input) {
                  "recounted every few seconds (results do not depend on it)");
   app.add_option("--seed", opt.seed, "random seed (default: the scene's)");
   app.add_flag("--resume", opt.resume, "continue from the rolling checkpoint of an interrupted run");
+  app.add_flag("--wait", opt.wait,
+               "another run writing the same --out: wait for it to end, then run (without: refused at once, exit 2, "
+               "naming it)");
   app.add_option("--checkpoint-every-s", opt.checkpoint_seconds, "rolling checkpoint interval, wall seconds (0: off)")
       ->capture_default_str();
   app.add_option("--checkpoint-every-steps", opt.checkpoint_steps, "rolling checkpoint interval, steps (0: off)")
@@ -174,6 +200,9 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
   const std::filesystem::path dir = out.has_parent_path() ? out.parent_path() : std::filesystem::path(".");
   if (!std::filesystem::is_directory(dir)) throw InputError(opt_.out, "--out", "a path in an existing folder");
   if (::access(dir.c_str(), W_OK) != 0) throw InputError(opt_.out, "--out", "a path in a writable folder");
+  // One writer per output, before anything of the output's is touched (log, rolling checkpoints, index).
+  bool removed_finishing = false;
+  lock_ = lock_output(stage_, opt_.out, opt_.wait, &removed_finishing);
   if (!opt_.in.empty()) {
     if (!std::filesystem::exists(opt_.in)) throw InputError(opt_.in, "--in", "an existing checkpoint file");
     input_digest_ = digest_file(opt_.in);
@@ -197,6 +226,7 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
     if (!input_digest_.empty()) r.parent_run_id = index_->find_run_by_output(input_digest_);
     r.input_digest = input_digest_;
     r.output_path = opt_.out;
+    r.output_file = output_file_of(opt_.out);
     r.threads = omp_get_max_threads();
     r.program_version = kProgramVersion;
     r.git_revision = kGitRevision;
@@ -221,6 +251,7 @@ StageRun::StageRun(std::string stage, const StageOptions& opt) : stage_(std::mov
   log("start: scene " + (opt_.scene_path.empty() ? std::string("(defaults)") : opt_.scene_path) + " (" + scene_.name +
       ", " + scene_.digest + "), seed " + std::to_string(seed_) + ", " + core_share::describe() +
       (opt_.in.empty() ? "" : ", input " + opt_.in) + (opt_.resume ? ", resume requested" : ""));
+  if (removed_finishing) log("removed " + finishing_dir_for(opt_.out).string() + ", left by an interrupted run");
 }
 
 StageRun::~StageRun() {

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "core/base/output_lock.hpp"
 #include "core/io/checkpoint.hpp"
 #include "core/io/index.hpp"
 #include "core/phases/piles.hpp"
@@ -33,6 +34,7 @@ struct StageOptions {
   std::string share_cores;              // --share-cores: the pool folder of the stages sharing this machine's cores
   std::optional<std::uint64_t> seed;    // --seed (overrides the scene's)
   bool resume = false;                  // --resume from the rolling checkpoint
+  bool wait = false;                    // --wait for another run of the same --out to end (else: refused)
   double checkpoint_seconds = 300;      // --checkpoint-every-s
   std::int64_t checkpoint_steps = 0;    // --checkpoint-every-steps
   StudyTag study;                       // --study, --variant, --study-value, --study-reference (empty: none)
@@ -78,6 +80,15 @@ class RunLog {
 };
 double now_seconds();
 
+// The lock of one writer per output, taken for `stage` on `out` (OutputLock): refused at once naming the
+// holder, or with `wait` after it lets go (the wait announced on stderr). Also removes what a run of this
+// output killed between its renames left in `.<name>.finishing` (returns whether there was any), which no
+// other run can be using once the lock is held.
+std::unique_ptr<OutputLock> lock_output(const std::string& stage, const std::string& out, bool wait,
+                                        bool* removed_finishing = nullptr);
+// `out` absolute and normal, its folder's links resolved: RunRecord::output_file.
+std::string output_file_of(const std::string& out);
+
 // One run of a stage: scene, threads, log, provenance and the index row.
 class StageRun {
  public:
@@ -113,6 +124,7 @@ class StageRun {
   Scene scene_;
   std::uint64_t seed_ = 1;
   std::string input_digest_;
+  std::unique_ptr<OutputLock> lock_;  // before index_ and log_: let go after both are closed
   std::unique_ptr<Index> index_;
   std::int64_t run_id_ = 0;
   bool done_ = false;
