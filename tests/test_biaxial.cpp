@@ -2,6 +2,7 @@
 // stresses against the contacts' (Love–Weber), the servo, the ledger, the trend with interparticle friction
 // and with strain rate, and the refusals of bad input.
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include <cmath>
 #include <cstdio>
@@ -42,14 +43,19 @@ struct Trial {
   double d50 = 0;
 };
 
-// Runs the phase as the run loop does: the hook after every servo_every steps.
+// Runs the phase as the run loop does: the hook after every servo_every steps. On one thread: the answer
+// does not depend on the count (the engine's tests hold that), and a few hundred discs on two threads of a
+// shared machine spend their time at the barriers.
 void run_test(Trial& t) {
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);
   const Phase ph = begin_biaxial(t.w, t.st, t.walls, t.spec, t.plan, t.d50, kRho);
   const std::int64_t k = t.plan.servo_every;
   for (std::int64_t done = 0; done < ph.steps; done += k) {
     advance(t.w, k);
     ph.after_step(t.w, t.st);
   }
+  omp_set_num_threads(threads);
 }
 
 void set_up(Trial& t, double mu_wall, double dt) {
@@ -122,11 +128,11 @@ TEST(Biaxial, AHexagonalPackingSlipsAtTheClosedFormStressRatio) {
 // One test on a random packing, shared by the checks below.
 const Trial& random_test() {
   static const Trial t = [] {
-    Trial x = random_packing(16, 32, 0.05, 0.5);
+    Trial x = random_packing(20, 40, 0.05, 0.5);
     x.spec.sigma3 = 1e5;
-    x.spec.axial_strain = 0.06;
+    x.spec.axial_strain = 0.08;
     x.spec.record_every = 0.002;
-    x.spec.consolidation_time = 1.0;
+    x.spec.consolidation_time = 2.0;
     set_up(x, 0.0, 6e-5);
     run_test(x);
     return x;
@@ -168,11 +174,11 @@ TEST(Biaxial, TheLedgerClosesOverTheTest) {
 }
 
 double phi_peak(double mu, double rate_factor = 1.0) {
-  Trial t = random_packing(12, 24, 0.05, mu);
+  Trial t = random_packing(16, 32, 0.05, mu);
   t.spec.sigma3 = 1e5;
-  t.spec.axial_strain = 0.04;
+  t.spec.axial_strain = 0.06;
   t.spec.record_every = 0.002;
-  t.spec.consolidation_time = 1.0;
+  t.spec.consolidation_time = 2.0;
   t.spec.inertial_number = 5e-4 * rate_factor;
   set_up(t, 0.0, 6e-5);
   run_test(t);
