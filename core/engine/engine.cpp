@@ -149,17 +149,20 @@ int element_segment_forces(World& w, double dt_hist) {
     const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y;
     const double rs = ea.r + sg.half_t;
     const double d2 = dx * dx + dy * dy;
-    if (d2 >= rs * rs || !(d2 > 0)) {
-      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) release_contact(c, F[q], PT[ea.mat * nm + sg.mat].ks);
-      continue;
-    }
-    const double d = std::sqrt(d2);
+    const bool apart = d2 >= rs * rs || !(d2 > 0);
+    if (apart && !contact_held(c, F[q])) continue;
+    // The geometry, also where apart (the release books the last drift with it; none where d = 0).
+    const double d = d2 > 0 ? std::sqrt(d2) : 1.0;
     const double nx = dx / d, ny = dy / d;
     const double delta = rs - d;
     const double arm_a = ea.r - 0.5 * delta;
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
     const int ob = bslot[sg.body];
     const double vbx = bvx[ob], vby = bvy[ob];  // walls translate only
+    if (apart) {
+      release_contact(c, F[q], PT[ea.mat * nm + sg.mat].ks, nx, ny, vbx - vax, vby - vay, d2 > 0 ? dt_hist : 0.0);
+      continue;
+    }
     const double ft = apply_contact_law(PT[ea.mat * nm + sg.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
@@ -193,14 +196,16 @@ int element_plane_forces(World& w, double dt_hist) {
     const ElemHot& ea = E[c.a];
     const Plane& pl = PL[c.b];
     const double dist = (ea.x - pl.px) * pl.nx + (ea.y - pl.py) * pl.ny;
-    if (dist >= ea.r) {
-      if (c.fs != 0 || F[q].fx != 0 || F[q].fy != 0) release_contact(c, F[q], PT[ea.mat * nm + pl.mat].ks);
-      continue;
-    }
+    const bool apart = dist >= ea.r;
+    if (apart && !contact_held(c, F[q])) continue;
     const double nx = -pl.nx, ny = -pl.ny;
     const double delta = ea.r - dist;
     const double arm_a = ea.r - 0.5 * delta;
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
+    if (apart) {
+      release_contact(c, F[q], PT[ea.mat * nm + pl.mat].ks, nx, ny, -vax, -vay, dt_hist);
+      continue;
+    }
     const double ft = apply_contact_law(PT[ea.mat * nm + pl.mat], nx, ny, delta, -vax, -vay, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;

@@ -261,6 +261,7 @@ void install(World& w, std::vector<Contact>&& fresh, std::vector<std::uint64_t>&
       Contact& d = fresh[nord[in]];
       d.fs = c.fs;
       d.d_visc = c.d_visc; d.d_fric = c.d_fric; d.w_bnd = c.w_bnd;
+      d.vis_n = c.vis_n; d.vis_t = c.vis_t;
       fresh_force[nord[in]] = w.cforce[oord[io]];
       ++io; ++in;
     }
@@ -373,6 +374,7 @@ void restore_contacts(World& w, const std::vector<ContactRecord>& records) {
       Contact& c = w.contacts[k];
       c.fs = s.fs;
       c.d_visc = s.d_visc; c.d_fric = s.d_fric; c.w_bnd = s.w_bnd;
+      c.vis_n = s.vis_n; c.vis_t = s.vis_t;
       w.cforce[k] = ContactForce{s.fx, s.fy, s.ta, s.tb};
     }
   }

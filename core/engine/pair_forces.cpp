@@ -27,7 +27,7 @@ inline void scatter_scalar(ElemForce* S, const Contact& c, const ContactForce& f
 
 }  // namespace
 
-// Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (40 B) and forces
+// Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (56 B) and forces
 // (32 B), reads two element lines and adds into two element
 // sums. A pair apart adds nothing: its force is zero, and a sum that starts at +0 is never −0 (x + y rounds
 // to −0 only where both are −0), so adding ±0 would change no bit.
@@ -48,10 +48,9 @@ int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k
     const ElemHot& eb = E[c.b];
     const ElementGap g = element_gap(ea, eb);
     const double dx = g.dx, dy = g.dy, rs = g.rs;
-    if (g.apart()) {
-      if (c.fs != 0 || F[k].fx != 0 || F[k].fy != 0) release_contact(c, F[k], PT[ea.mat * nm + eb.mat].ks);
-      continue;
-    }
+    const bool apart = g.apart();
+    if (apart && !contact_held(c, F[k])) continue;
+    // The geometry, also where apart (the release books the last drift with it, as the vector kernel does).
     const double d = std::sqrt(g.d2);
     const double inv = 1.0 / d;
     const double nx = dx * inv, ny = dy * inv;
@@ -60,6 +59,10 @@ int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k
     // Contact-point velocities: v + ω × r, with r = +arm_a n for a and −arm_b n for b.
     const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
     const double vbx = eb.vx + eb.w * arm_b * ny, vby = eb.vy - eb.w * arm_b * nx;
+    if (apart) {
+      release_contact(c, F[k], PT[ea.mat * nm + eb.mat].ks, nx, ny, vbx - vax, vby - vay, dt_hist);
+      continue;
+    }
     const double ft = apply_contact_law(PT[ea.mat * nm + eb.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[k]);
     F[k].ta = arm_a * ft;
     F[k].tb = arm_b * ft;
@@ -215,16 +218,18 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
     const __m256d arm_b = _mm256_sub_pd(B.r, _mm256_mul_pd(half, delta));
     const __m256d over = _mm256_cmp_pd(delta, _mm256_mul_pd(ratio, _mm256_min_pd(B.r, A.r)), _CMP_GT_OQ);
     bad |= _mm256_movemask_pd(_mm256_and_pd(touch, over)) != 0;
-    // Kept: touching, or a spring or a force to release (fs, fx or fy not zero). The test is made on the
-    // bits, in the integer units, which the vector units' shuffles leave free: a double is ±0 exactly
-    // where its bits shifted left by one are all zero (a NaN is not zero, as with != 0).
+    // Kept: touching, or something to release (contact_held: fs, fx, fy, vis_n or vis_t not zero). The test
+    // is made on the bits, in the integer units, which the vector units' shuffles leave free: a double is ±0
+    // exactly where its bits shifted left by one are all zero (a NaN is not zero, as with != 0).
     int held = 0;
     for (int l = 0; l < 4; ++l) {
-      std::uint64_t s_bits, x_bits, y_bits;
+      std::uint64_t s_bits, x_bits, y_bits, n_bits, t_bits;
       std::memcpy(&s_bits, &c[l].fs, 8);
       std::memcpy(&x_bits, &f[l].fx, 8);
       std::memcpy(&y_bits, &f[l].fy, 8);
-      held |= static_cast<int>(((s_bits | x_bits | y_bits) << 1) != 0) << l;
+      std::memcpy(&n_bits, &c[l].vis_n, 8);
+      std::memcpy(&t_bits, &c[l].vis_t, 8);
+      held |= static_cast<int>(((s_bits | x_bits | y_bits | n_bits | t_bits) << 1) != 0) << l;
     }
     const int keep = _mm256_movemask_pd(touch) | held;
     if (keep == 0) continue;
@@ -285,10 +290,14 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     for (int l = 0; l < 4; ++l) P[l] = PT + (cl[l] & World::kClassPair);
     const __m256d kn = PILEBED_PARAM(kn), ks = PILEBED_PARAM(ks), cn = PILEBED_PARAM(cn);
     const __m256d cs = PILEBED_PARAM(cs), mu = PILEBED_PARAM(mu);
-    // History and books (fs, d_visc, d_fric, w_bnd are contiguous in a Contact), and the last force.
+    // History and books (fs, d_visc, d_fric, w_bnd are contiguous in a Contact).
     __m256d FS = _mm256_loadu_pd(&c[0]->fs), DV = _mm256_loadu_pd(&c[1]->fs);
     __m256d DF = _mm256_loadu_pd(&c[2]->fs), WB = _mm256_loadu_pd(&c[3]->fs);
     transpose4(FS, DV, DF, WB);
+    // The viscous forces of the last evaluation (vis_n, vis_t follow w_bnd): lanes 0 and 2, then 1 and 3.
+    const __m256d V02 = _mm256_set_m128d(_mm_loadu_pd(&c[2]->vis_n), _mm_loadu_pd(&c[0]->vis_n));
+    const __m256d V13 = _mm256_set_m128d(_mm_loadu_pd(&c[3]->vis_n), _mm_loadu_pd(&c[1]->vis_n));
+    const __m256d VN = _mm256_unpacklo_pd(V02, V13), VT = _mm256_unpackhi_pd(V02, V13);
 
     const __m256d nx = _mm256_load_pd(st.nx + i), ny = _mm256_load_pd(st.ny + i);
     const __m256d delta = _mm256_load_pd(st.delta + i), touch = _mm256_load_pd(st.touch + i);
@@ -310,10 +319,17 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     const __m256d nfn = _mm256_xor_pd(fn, sign);
     const __m256d fx = _mm256_sub_pd(_mm256_mul_pd(nfn, nx), _mm256_mul_pd(ft, ny));
     const __m256d fy = _mm256_add_pd(_mm256_mul_pd(nfn, ny), _mm256_mul_pd(ft, nx));
-    const __m256d pnv = _mm256_mul_pd(_mm256_sub_pd(fn, fel), ddot);
-    const __m256d visc_slide = _mm256_add_pd(DV, _mm256_mul_pd(pnv, dt));
-    const __m256d visc_stick =
-        _mm256_add_pd(DV, _mm256_mul_pd(_mm256_add_pd(pnv, _mm256_mul_pd(_mm256_mul_pd(cs, vt), vt)), dt));
+    // The books: the trapezoid of the viscous forces over the drift (contact_law.hpp).
+    const __m256d half = _mm256_set1_pd(0.5);
+    const __m256d vis_n = _mm256_sub_pd(fn, fel);
+    const __m256d vis_t = _mm256_blendv_pd(_mm256_mul_pd(cs, vt), zero, sliding);
+    const __m256d visc_touch = _mm256_add_pd(
+        DV, _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(VN, vis_n)), ddot),
+                                        _mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(VT, vis_t)), vt)),
+                          dt));
+    const __m256d visc_release = _mm256_add_pd(
+        DV, _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(half, VN), ddot), _mm256_mul_pd(_mm256_mul_pd(half, VT), vt)),
+                          dt));
     // The friction books' one division: (s² − FS²) / 2ks where touching (used where it slides), FS² / 2ks
     // where apart (used where a held spring is released). No lane uses both, and a group where no lane uses
     // either (most, in a bed at rest) skips it.
@@ -322,7 +338,8 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     __m256d q_fric = zero;
     if (_mm256_movemask_pd(_mm256_blendv_pd(fs_set, sliding, touch)) != 0)
       q_fric = _mm256_div_pd(_mm256_blendv_pd(fs2, _mm256_sub_pd(_mm256_mul_pd(s, s), fs2), touch), _mm256_mul_pd(two, ks));
-    const __m256d fric_slide = _mm256_add_pd(DF, _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(ft, vt), dt), q_fric));
+    const __m256d fric_slide =
+        _mm256_add_pd(DF, _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(FS, s)), vt), dt), q_fric));
     const __m256d ta = _mm256_mul_pd(_mm256_load_pd(st.arm_a + i), ft);
     const __m256d tb = _mm256_mul_pd(_mm256_load_pd(st.arm_b + i), ft);
     // A driven side's power (the pile's contacts only): its contact point's velocity, computed again from the
@@ -344,7 +361,7 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     const __m256d fric_release = _mm256_blendv_pd(DF, _mm256_add_pd(DF, q_fric), fs_set);
 
     __m256d fs_new = _mm256_and_pd(touch, s);
-    __m256d dv_new = _mm256_blendv_pd(DV, _mm256_blendv_pd(visc_stick, visc_slide, sliding), touch);
+    __m256d dv_new = _mm256_blendv_pd(visc_release, visc_touch, touch);
     __m256d df_new = _mm256_blendv_pd(fric_release, _mm256_blendv_pd(DF, fric_slide, sliding), touch);
     __m256d wb_new = _mm256_blendv_pd(WB, wb_touch, _mm256_and_pd(touch, _mm256_or_pd(da, db)));
     transpose4(fs_new, dv_new, df_new, wb_new);
@@ -352,6 +369,12 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     _mm256_storeu_pd(&c[1]->fs, dv_new);
     _mm256_storeu_pd(&c[2]->fs, df_new);
     _mm256_storeu_pd(&c[3]->fs, wb_new);
+    const __m256d vn_new = _mm256_and_pd(touch, vis_n), vt_new = _mm256_and_pd(touch, vis_t);
+    const __m256d W02 = _mm256_unpacklo_pd(vn_new, vt_new), W13 = _mm256_unpackhi_pd(vn_new, vt_new);
+    _mm_storeu_pd(&c[0]->vis_n, _mm256_castpd256_pd128(W02));
+    _mm_storeu_pd(&c[2]->vis_n, _mm256_extractf128_pd(W02, 1));
+    _mm_storeu_pd(&c[1]->vis_n, _mm256_castpd256_pd128(W13));
+    _mm_storeu_pd(&c[3]->vis_n, _mm256_extractf128_pd(W13, 1));
     __m256d fx_new = _mm256_and_pd(touch, fx);
     __m256d fy_new = _mm256_and_pd(touch, fy);
     __m256d ta_new = _mm256_and_pd(touch, ta);

@@ -121,7 +121,7 @@ std::vector<ContactRecord> World::contact_records() const {
   for (std::int32_t k : corder) {
     const Contact& c = contacts[k];
     const ContactForce& f = cforce[k];
-    out.push_back({ckey[k], c.fs, f.fx, f.fy, f.ta, f.tb, c.d_visc, c.d_fric, c.w_bnd});
+    out.push_back({ckey[k], c.fs, f.fx, f.fy, f.ta, f.tb, c.d_visc, c.d_fric, c.w_bnd, c.vis_n, c.vis_t});
   }
   return out;
 }

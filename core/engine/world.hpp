@@ -101,6 +101,13 @@ struct Contact {
   double d_visc = 0;   // cumulative viscous dissipation of this contact, J
   double d_fric = 0;   // cumulative friction dissipation, J
   double w_bnd = 0;    // cumulative work done on the system through this contact by a driven body, J
+  // The viscous forces of the last evaluation (the one the next kick applies): normal, along the rate of
+  // overlap growth, and tangential, along t (0 while sliding), N. The books take the work of a force over a
+  // drift with the mean of its values at the drift's two ends (the trapezoid), which is what velocity Verlet
+  // does to the kinetic energy; booked at one end, the dashpots' work is off by a first-order error
+  // (workflows/validation/deposit_ledger/). The next evaluation books the other end with these.
+  double vis_n = 0;
+  double vis_t = 0;
 };
 
 // This step's force of a contact: kept apart from the history and the books so
@@ -143,7 +150,7 @@ struct ScatterPlan {
 // A contact as a checkpoint stores it: by key, not by slot.
 struct ContactRecord {
   std::uint64_t key = 0;
-  double fs = 0, fx = 0, fy = 0, ta = 0, tb = 0, d_visc = 0, d_fric = 0, w_bnd = 0;
+  double fs = 0, fx = 0, fy = 0, ta = 0, tb = 0, d_visc = 0, d_fric = 0, w_bnd = 0, vis_n = 0, vis_t = 0;
 };
 
 // Keys: the global id space puts elements first, then segments, then planes, so

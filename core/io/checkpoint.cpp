@@ -27,7 +27,7 @@ static_assert(sizeof(SimParams) == 80, "SimParams changed: update write_params_a
 static_assert(sizeof(Ledger) == 88, "Ledger changed: update /pilebed/ledger and the schema");
 static_assert(sizeof(Segment) == 96, "Segment changed: update /pilebed/segments and the schema");
 static_assert(sizeof(Plane) == 48, "Plane changed: update /pilebed/planes and the schema");
-static_assert(sizeof(Contact) == 40 && sizeof(ContactForce) == 32 && sizeof(ContactRecord) == 72,
+static_assert(sizeof(Contact) == 56 && sizeof(ContactForce) == 32 && sizeof(ContactRecord) == 88,
               "contact history changed: update /pilebed/contacts and the schema");
 #endif
 
@@ -192,7 +192,8 @@ Group write_contact_records(const Group& m, const World& w) {
   const std::pair<const char*, double ContactRecord::*> kcols[] = {
       {"fs", &ContactRecord::fs},         {"fx", &ContactRecord::fx},         {"fy", &ContactRecord::fy},
       {"ta", &ContactRecord::ta},         {"tb", &ContactRecord::tb},         {"d_visc", &ContactRecord::d_visc},
-      {"d_fric", &ContactRecord::d_fric}, {"w_bnd", &ContactRecord::w_bnd}};
+      {"d_fric", &ContactRecord::d_fric}, {"w_bnd", &ContactRecord::w_bnd},   {"vis_n", &ContactRecord::vis_n},
+      {"vis_t", &ContactRecord::vis_t}};
   for (const auto& [name, member] : kcols) {
     std::vector<double> v(rec.size());
     for (std::size_t i = 0; i < rec.size(); ++i) v[i] = rec[i].*member;
@@ -434,7 +435,8 @@ std::vector<ContactRecord> read_contact_records(const Group& k) {
   const std::pair<const char*, double ContactRecord::*> cols[] = {
       {"fs", &ContactRecord::fs},         {"fx", &ContactRecord::fx},         {"fy", &ContactRecord::fy},
       {"ta", &ContactRecord::ta},         {"tb", &ContactRecord::tb},         {"d_visc", &ContactRecord::d_visc},
-      {"d_fric", &ContactRecord::d_fric}, {"w_bnd", &ContactRecord::w_bnd}};
+      {"d_fric", &ContactRecord::d_fric}, {"w_bnd", &ContactRecord::w_bnd},   {"vis_n", &ContactRecord::vis_n},
+      {"vis_t", &ContactRecord::vis_t}};
   for (std::size_t i = 0; i < key.size(); ++i) {
     if (i > 0 && key[i] <= key[i - 1]) bad(k, "key", "strictly increasing contact keys", "a repeat or a step back at index " + std::to_string(i));
     rec[i].key = key[i];
@@ -470,6 +472,7 @@ void restore_stale_list(World& w, const std::vector<ContactRecord>& rec, const G
     c.a = w.elem_slot[lo];
     c.fs = r.fs;
     c.d_visc = r.d_visc; c.d_fric = r.d_fric; c.w_bnd = r.w_bnd;
+    c.vis_n = r.vis_n; c.vis_t = r.vis_t;
     const ContactForce f{r.fx, r.fy, r.ta, r.tb};
     if (hi < kSegmentIdBase) {
       if (static_cast<std::int64_t>(hi) >= ne) bad(k, "key", "keys of existing elements", std::to_string(r.key));
