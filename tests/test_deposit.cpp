@@ -158,7 +158,10 @@ TEST(DepositTiny, SettledByTheStatedCriterion) {
     EXPECT_EQ(t.world.pair_table[k].kn, table.pair_array()[k].kn);
   }
   EXPECT_TRUE(t.world.ledger_set);
-  EXPECT_LT(t.world.ledger.err_rel, 0.05);
+  // The deposition's ledger (lifts rebased, the trim, kinetic damping, the settling dashpots) closes to
+  // second order in dt: 0.046% here, 0.012% at dt/2 (workflows/validation/deposit_ledger/); the bound
+  // keeps a factor two. Dashpots booked at one end of each drift gave 1.2%.
+  EXPECT_LT(t.world.ledger.err_rel, 1e-3);
 }
 
 // The world's phase timers cover the whole deposition, lift trims included (a trim builds a new World:
