@@ -38,7 +38,7 @@ Ran run(const std::string& args) {
 }
 
 const char* const kAll[] = {"pilebed-fit", "pilebed-deposit", "pilebed-install", "pilebed-cure", "pilebed-load",
-                            "pilebed-materials", "pilebed-query", "pilebed-bench"};
+                            "pilebed-materials", "pilebed-query", "pilebed-bench", "pilebed-biaxial"};
 
 TEST(ExitCodes, ABadOptionIsExit2ForEveryExecutable) {
   for (const char* exe : kAll) {
@@ -57,6 +57,8 @@ TEST(ExitCodes, AMissingInputIsExit2AndWritesNothing) {
       "pilebed-install --in " + missing + " --out " + out,
       "pilebed-cure --in " + missing + " --out " + out,
       "pilebed-load --in " + missing + " --out " + out,
+      "pilebed-biaxial --in " + missing + " --out " + out,
+      "pilebed-biaxial --in " + missing + " --out " + out + " --set biaxial.sigma3=-1",
       "pilebed-fit --outlines " + (dir / "missing.csv").string() + " --out " + out,
   };
   for (const std::string& c : cases) {

@@ -132,7 +132,7 @@ void end_to_end() {
   EXPECT_EQ(query(db, "SELECT COUNT(*) FROM table2").at(0), "3|");
   EXPECT_EQ(ref.capacities.size() >= 6, true);
   // Every stage of every branch is in the index and succeeded.
-  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM runs WHERE status = 'ok'").at(0), "10|");  // fit, deposit, 2 installs, 3 cures, 3 loads
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM runs WHERE status = 'ok'").at(0), "13|");  // fit, deposit, 2 installs, 3 cures, 3 loads, 3 biaxial tests
   // Physics the chain must show even at this scale: every stage's energy ledger closes within the
   // quasi-static yardstick (5%); the single open pile carries most of R_t on its tip; the frozen
   // plug carries more than the open plug.
@@ -162,7 +162,7 @@ void end_to_end() {
   ASSERT_NE(costs_at, std::string::npos) << "report lacks its costs section";
   const std::string costs = text.substr(costs_at);
   const auto stepping = query(db, "SELECT run_id || ' | ' || printf('%.2f', 1000.0 * wall_time_s / steps) FROM runs WHERE status = 'ok' AND steps > 0");
-  EXPECT_EQ(stepping.size(), 9u);  // deposit, 2 installs, 3 cures, 3 loads
+  EXPECT_EQ(stepping.size(), 12u);  // deposit, 2 installs, 3 cures, 3 loads, 3 biaxial tests
   for (const std::string& row : stepping) {
     const auto bar = row.find(" | ");
     const std::string id = row.substr(0, bar), ms = row.substr(bar + 3, row.size() - bar - 4);
@@ -305,7 +305,7 @@ TEST(WorkflowSnakefile, RunsTheCommandsOfPipelineMk) {
   const auto smk = stage_commands("cd '" PILEBED_SOURCE_DIR "' && snakemake -n -p --nolock -j1 --rerun-triggers mtime "
                                   "--snakefile workflows/Snakefile --config scale=tiny seed=2 ckpt_s=1 build='" PILEBED_BINARY_DIR
                                   "' runs='" + runs.string() + "' 2>&1");
-  ASSERT_EQ(mk.size(), 12u) << "sand outlines, fit, deposit, 2 installs, 3 cures, 3 loads, report";
+  ASSERT_EQ(mk.size(), 15u) << "sand outlines, fit, deposit, 2 installs, 3 cures, 3 loads, 3 biaxial tests, report";
   EXPECT_EQ(smk, mk);
   // Snakemake had make write the stamps, so make finds them as its own would be.
   for (const char* s : {"shapes", "bed", "single_open/installed", "three/installed", "three_closed/cured",

@@ -39,6 +39,46 @@ def fmt(v, digits=0):
     return f"{v:,.{digits}f}"
 
 
+def soil(w, query, index):
+    """The soil measured: the bed's biaxial tests and their Mohr–Coulomb envelopes (`pilebed-query soil`)."""
+    def table(*args):
+        res = subprocess.run([query, "--index", index, "--format", "csv", "soil", *args], capture_output=True, text=True)
+        if res.returncode != 0:
+            w(f"(`pilebed-query soil {' '.join(args)}` failed: {res.stderr.strip()})\n")
+            return None
+        return list(csv.DictReader(io.StringIO(res.stdout)))
+    tests = table()
+    if not tests:
+        return
+    num = lambda r, k: float(r[k]) if r.get(k) not in (None, "") else None  # noqa: E731
+    w("## The soil measured: virtual biaxial tests of the bed's layers\n")
+    w("A sample of each layer cut where the piles meet it, consolidated to σ3 and compressed at a constant strain rate "
+      "between servo-controlled walls (`pilebed-biaxial`, results_schema/biaxial.md). The study's bearing layer: "
+      "N = 50, φ = 30° (its Section 2).\n")
+    w("| run | layer | σ3 (kPa) | clumps | porosity | φ_peak | φ_cv | ψ_max | E50 (MPa) | I max | servo err max | "
+      "walls − contacts | quasi-static |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in tests:
+        ok = (num(r, "inertial_number_max") or 0) <= 1e-3 and (num(r, "servo_err_max") or 0) <= 0.02 and \
+            (num(r, "stress_diff_max") or 0) <= 0.02
+        w(f"| {r['run_id']} | {r['layer']} | {fmt(num(r, 'sigma3_kPa'))} | {fmt(num(r, 'grains'))} | "
+          f"{fmt(num(r, 'porosity'), 3)} | {fmt(num(r, 'phi_peak_deg'), 1)}° | {fmt(num(r, 'phi_cv_deg'), 1)}° | "
+          f"{fmt(num(r, 'psi_max_deg'), 1)}° | {fmt(num(r, 'E50_MPa'), 1)} | {num(r, 'inertial_number_max'):.2g} | "
+          f"{100 * num(r, 'servo_err_max'):.1f}% | {100 * num(r, 'stress_diff_max'):.1f}% | {'yes' if ok else '**no**'} |")
+    fits = table("--fit") or []
+    if fits:
+        w("\nMohr–Coulomb envelopes through each layer's tests (t = s sin φ + c cos φ, least squares):\n")
+        w("| layer | tests | φ (peak) | c (peak, kPa) | r² | φ (critical state) | c (critical state, kPa) |")
+        w("|---|---|---|---|---|---|---|")
+        for r in fits:
+            w(f"| {r['layer']} | {fmt(num(r, 'tests'))} | {fmt(num(r, 'phi_peak_fit_deg'), 1)}° | "
+              f"{fmt(num(r, 'c_peak_kPa'), 1)} | {fmt(num(r, 'r2_peak'), 3)} | {fmt(num(r, 'phi_cv_fit_deg'), 1)}° | "
+              f"{fmt(num(r, 'c_cv_kPa'), 1)} |")
+    w("\nA test is quasi-static here when its inertial number stayed at most 1e-3, the side walls' stress within 2% "
+      "of σ3 and the walls' stress within 2% of the contacts' (interval means); a sample of a few dozen clumps "
+      "(the tiny scale) is a smoke test, not an element test.\n")
+
+
 def costs(w, query, index):
     """Where the time went, from `pilebed-query costs` (the metrics each stage records of its steps)."""
     res = subprocess.run([query, "--index", index, "--format", "csv", "costs"], capture_output=True, text=True)
@@ -182,6 +222,7 @@ def main():
     w("\nThe yardstick of a published 2D DEM pile study for a quasi-static run: energy residual within 5%.\n")
 
     if a.query and os.path.exists(a.query):
+        soil(w, a.query, a.index)
         costs(w, a.query, a.index)
         res = subprocess.run([a.query, "--index", a.index, "table2"], capture_output=True, text=True)
         if res.returncode == 0:

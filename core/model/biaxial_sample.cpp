@@ -45,6 +45,11 @@ int add_wall(World& w, double cx, double cy, double ax, double ay, double bx, do
   s.mat = mat;
   s.pile = -1;
   s.feature_override = WallFeature::Other;
+  // In the world frame now (the engine refreshes them every step; the plan measures the box before one).
+  s.world_ax = cx + ax;
+  s.world_ay = cy + ay;
+  s.world_bx = cx + bx;
+  s.world_by = cy + by;
   return w.add_segment(s);
 }
 
@@ -160,6 +165,7 @@ int add_wall_material(World& w, int like, double mu) {
 }
 
 BiaxialWalls enclose_sample(World& w, int wall_material, double radius) {
+  w.sync_elements();  // the elements' world positions, from their bodies
   double ex0 = std::numeric_limits<double>::infinity(), ex1 = -ex0, ey0 = ex0, ey1 = -ex0;
   for (std::size_t b = 0; b < w.n_bodies(); ++b) {
     if (w.bkind[b] != BodyKind::Dynamic) continue;

@@ -197,6 +197,7 @@ const std::vector<Field<BiaxialSpec>> kBiaxial = {
     {"max_inertial_number", &BiaxialSpec::max_inertial_number},
     {"allow_fast", &BiaxialSpec::allow_fast},
     {"consolidation_time", &BiaxialSpec::consolidation_time},
+    {"consolidation_speed", &BiaxialSpec::consolidation_speed},
     {"servo_fraction", &BiaxialSpec::servo_fraction},
     {"servo_every", &BiaxialSpec::servo_every},
     {"servo_integral_updates", &BiaxialSpec::servo_integral_updates},
@@ -290,6 +291,9 @@ void check_ranges(const std::string& file, const Scene& s) {
   positive(file, "biaxial.inertial_number", b.inertial_number);
   positive(file, "biaxial.max_inertial_number", b.max_inertial_number);
   positive(file, "biaxial.consolidation_time", b.consolidation_time);
+  if (!(b.consolidation_speed >= 1))
+    throw InputError(file, "biaxial.consolidation_speed", "a number >= 1 (times the shearing speed limit)",
+                     std::to_string(b.consolidation_speed));
   if (!(b.servo_fraction > 0 && b.servo_fraction <= 1))
     throw InputError(file, "biaxial.servo_fraction", "a number in (0, 1]", std::to_string(b.servo_fraction));
   if (!(b.servo_integral_updates >= 1))

@@ -116,6 +116,7 @@ struct BiaxialSpec {
   double max_inertial_number = 1e-3; // quasi-static criterion: a strain rate above it is refused ...
   bool allow_fast = false;           // ... unless this is set (rate studies only)
   double consolidation_time = 1.0;   // s of isotropic consolidation to sigma3 before shearing
+  double consolidation_speed = 10;   // the walls' speed limit while consolidating, in shearing's (biaxial.hpp)
   double servo_fraction = 0.5;       // share of the stress error a servo update removes on rigid grains (biaxial.hpp)
   int servo_every = 10;              // steps between servo updates
   double servo_integral_updates = 4; // the servo's integral time, in updates (biaxial.hpp)

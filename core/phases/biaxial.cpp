@@ -37,11 +37,14 @@ void servo(World& w, const BiaxialWalls& walls, const PlatenForces& f, int i, co
   json& vi = st.meta["biaxial"]["servo_integral"];
   if (!vi.is_array()) vi = json::array({0.0, 0.0, 0.0, 0.0});
   double integral = 0;
+  // Consolidating, a wall first closes the gaps the cut left at the sample's ragged edges, where no grain
+  // is loaded: it may go consolidation_speed times faster; once it presses grains, G e is what moves it.
+  const double v_lim = integral_part ? p.v_max : spec.consolidation_speed * p.v_max;
   if (integral_part) {
     integral = std::clamp(vi[i].get<double>() + ge / spec.servo_integral_updates, -p.v_max, p.v_max);
     vi[i] = integral;
   }
-  set_inward(w, walls, i, std::clamp(integral + ge, -p.v_max, p.v_max));
+  set_inward(w, walls, i, std::clamp(integral + ge, -v_lim, v_lim));
 }
 
 void record_consolidation(const World& w, const PlatenForces& f, std::int64_t start, StageState& st) {
@@ -132,6 +135,8 @@ BiaxialPlan plan_biaxial(const World& w, const BiaxialWalls& walls, const Biaxia
                          " 1/s here (biaxial.allow_fast lifts it for rate studies)",
                      fmt("%.4g", p.strain_rate) + " 1/s (I = " + fmt("%.3g", p.inertial_number) + ")");
   const PlatenForces f = measure_walls(w, walls);
+  if (!(f.width > 0 && f.height > 0))
+    throw Error("biaxial test: the walls enclose no sample (" + fmt("%.4g", f.width) + " m x " + fmt("%.4g", f.height) + " m)");
   p.v_max = p.strain_rate * std::max(f.width, f.height);
   p.consolidation_steps = round_up(std::llround(spec.consolidation_time / dt), p.servo_every);
   p.consolidation_record_steps = round_up(p.consolidation_steps / 200, p.servo_every);
