@@ -9,6 +9,7 @@ what is plotted, axes carry units, legends name the cases.
   Fig. 9  contact forces around the tips at max R_t, three cases side by side (loaded.h5: snap_*)
   Fig. 10 particle displacement during loading, contour maps (loaded.h5: disp_*)
   driving resistance against depth               (installed.h5: depth, p<i>_*)
+  the soil's biaxial tests: q and ε_v against ε_a per σ3, Mohr circles and envelope (soil/*.h5)
 
 Series names are documented in results_schema/checkpoint.md and the stage sources.
 """
@@ -260,9 +261,62 @@ def driving_resistance(runs, figdir):
     return _save(fig, figdir, "driving_resistance")
 
 
+def biaxial_tests(runs, figdir):
+    """Per layer: q–ε_a and ε_v–ε_a of each test, and the Mohr circles at the peak with the least-squares envelope
+    t = s sin φ + c cos φ through their tops (the fit pilebed-query soil --fit makes). None without tests."""
+    soil = os.path.join(runs, "soil")
+    files = sorted(f for f in os.listdir(soil) if f.endswith(".h5") and ".partial" not in f) if os.path.isdir(soil) else []
+    if not files:
+        return None
+    tests = {}
+    for f in files:
+        meta, s = _state(os.path.join(soil, f))
+        b = meta["biaxial"]
+        tests.setdefault(b["sample"]["layer"], []).append((b["result"]["sigma3_Pa"], s, b["result"]))
+    layers = sorted(tests)
+    fig, axes = plt.subplots(len(layers), 3, figsize=(14, 4 * len(layers)), squeeze=False)
+    for row, layer in enumerate(layers):
+        aq, av, am = axes[row]
+        pts = []
+        for s3, s, r in sorted(tests[layer], key=lambda t: t[0]):
+            lab = f"σ3 = {s3 / 1e3:.0f} kPa: φ_peak {r['phi_peak_deg']:.1f}°, φ_cv {r['phi_cv_deg']:.1f}°"
+            aq.plot(100 * s["eps_a"], s["q"] / 1e3, label=lab)
+            av.plot(100 * s["eps_a"], 100 * s["eps_v"], label=f"σ3 = {s3 / 1e3:.0f} kPa")
+            sc, tc = r["mohr_s_peak_Pa"] / 1e3, r["mohr_t_peak_Pa"] / 1e3
+            pts.append((sc, tc))
+            th = np.linspace(0, np.pi, 100)
+            am.plot(sc + tc * np.cos(th), tc * np.sin(th), lw=1)
+        aq.set_xlabel("axial strain ε_a (%)")
+        aq.set_ylabel("q = σ1 − σ3 (kPa)")
+        aq.set_title(f"{layer} layer: deviator stress")
+        aq.legend(fontsize=7)
+        av.set_xlabel("axial strain ε_a (%)")
+        av.set_ylabel("volumetric strain ε_v (%, compression +)")
+        av.set_title(f"{layer} layer: volume change")
+        av.legend(fontsize=7)
+        if len(pts) >= 2:
+            sv = np.array([p[0] for p in pts])
+            tv = np.array([p[1] for p in pts])
+            a, b = np.polyfit(sv, tv, 1)
+            a = min(max(a, -1.0), 1.0)
+            phi = np.degrees(np.arcsin(a))
+            c = b / np.sqrt(1 - a * a)
+            sig = np.linspace(0, 1.1 * max(sv + tv), 50)
+            am.plot(sig, c + sig * np.tan(np.radians(phi)), "k--", label=f"envelope: φ = {phi:.1f}°, c = {c:.0f} kPa")
+            am.legend(fontsize=7)
+        am.set_xlabel("normal stress σ (kPa)")
+        am.set_ylabel("shear stress τ (kPa)")
+        am.set_title(f"{layer} layer: Mohr circles at the peak")
+        am.set_aspect("equal", adjustable="datalim")
+    fig.suptitle("Virtual biaxial tests of the bed's layers (pilebed-biaxial)")
+    fig.tight_layout()
+    return _save(fig, figdir, "soil_biaxial")
+
+
 def make_all(runs, index, figdir):
     """All figures; returns [(title, png path)]."""
-    return [
+    soil = biaxial_tests(runs, figdir)
+    return ([("The soil: virtual biaxial tests", soil)] if soil else []) + [
         ("Load–settlement and R_p/R_t (Fig. 8)", load_settlement(runs, figdir)),
         ("Energy ledger of every stage (Fig. 6)", energy_ledger(runs, figdir)),
         ("Tip force while curing (Fig. 5)", tip_force_curing(runs, figdir)),
