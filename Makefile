@@ -7,6 +7,7 @@
 #   make bench  speed against the LAMMPS baseline on the shared bench bed
 #   make ensemble  N beds (N=5) of one scale (SCALE=demo), the three cases on each, mean and 95% CI
 #   make studies   speed against accuracy for every knob (STUDY_SCALE=demo; tiny in a few minutes)
+#   make calibrate TARGET_PHI=35 LAYER=bearing   the interparticle friction that gives a target peak friction angle
 
 SHELL      := /bin/bash
 BUILD      ?= build
@@ -22,7 +23,7 @@ DEB_PACKAGES := build-essential cmake git pkg-config \
   r-cran-shapes python3-rdata \
   snakemake slurmctld slurmd slurm-client munge
 
-.PHONY: all deps build test test-kill test-cluster test-sanitize bench run paper ensemble studies clean
+.PHONY: all deps build test test-kill test-cluster test-sanitize bench run paper ensemble studies calibrate clean
 all: build
 
 deps:
@@ -145,6 +146,21 @@ studies: build
 	OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/studies.py --scale $(STUDY_SCALE) --build $(BUILD) \
 	  --runs $(STUDY_RUNS) --threads $(STUDY_THREADS) --cases $(STUDY_CASES) $(if $(STUDIES),--studies $(STUDIES)) \
 	  $(if $(STUDY_SEEDS),--seeds $(STUDY_SEEDS))
+
+# Calibration for a user's soil (workflows/calibrate.py): the interparticle friction of LAYER (bearing or
+# surface) of the bed BED (default: the demo bed) that gives a peak friction angle TARGET_PHI (degrees) in
+# virtual biaxial tests at SIGMA3_KPA, within 0.5 degrees; writes CALIBRATED (a scene's "materials" object
+# under key materials, with the tries beside it). The study's Table 1 stays the default of demo and paper.
+TARGET_PHI ?=
+LAYER      ?= bearing
+BED        ?= runs/demo/bed.h5
+CAL_SCENE  ?= workflows/scales/demo.json
+SIGMA3_KPA ?= 375
+CALIBRATED ?= runs/calibrated_$(LAYER).json
+calibrate: build
+	@test -n "$(TARGET_PHI)" || { echo "make calibrate: expected TARGET_PHI=<degrees> (and LAYER=, BED=)" >&2; exit 2; }
+	OMP_WAIT_POLICY=passive /usr/bin/python3 workflows/calibrate.py --bed $(BED) --scene $(CAL_SCENE) --layer $(LAYER) \
+	  --target-phi $(TARGET_PHI) --sigma3-kpa $(SIGMA3_KPA) --build $(BUILD) --out $(CALIBRATED)
 
 clean:
 	rm -rf $(BUILD) $(SAN_BUILD)

@@ -18,6 +18,7 @@
 #include "core/measure/pile_forces.hpp"
 #include "core/model/biaxial_sample.hpp"
 #include "core/model/deposit.hpp"
+#include "core/model/materials.hpp"
 #include "core/phases/biaxial.hpp"
 #include "stages/common/stage_cli.hpp"
 
@@ -42,6 +43,20 @@ int main(int argc, char** argv) {
     resolve_pile_materials(bed, sc0, bed_meta, opt.in, notes);
     const double d50 = median_particle_size(bed);
     BiaxialSample sample = cut_biaxial_sample(bed, bed_meta, sc0, d50, opt.in, scene_file);
+    // The layer's own pair is the scene's: a calibration (workflows/calibrate.py) tests the bed's fabric with
+    // another interparticle friction. Only where the scene's table is the bed's size (the same materials).
+    if (const MaterialTable t = scene_material_table(sc0); t.size() + 1 == sample.world.n_mat) {
+      const int m = sample.material;
+      const ContactParams was = sample.world.pair(m, m), now = t.pair(m, m);
+      if (was.mu != now.mu || was.kn != now.kn || was.ks != now.ks) {
+        std::vector<ContactParams> table = sample.world.pair_table;
+        table[static_cast<std::size_t>(m * sample.world.n_mat + m)] = now;
+        sample.world.set_materials(sample.world.n_mat, table);
+        notes.push_back("materials: the " + sample.layer + " layer's grain pair is the scene's (mu " + fmt("%.4g", now.mu) +
+                        ", k_n " + fmt("%.4g", now.kn) + " N/m) where the bed's was mu " + fmt("%.4g", was.mu) + ", k_n " +
+                        fmt("%.4g", was.kn) + " N/m: the bed's fabric tested with the scene's grains");
+      }
+    }
     const double dt = sc0.biaxial.dt > 0 ? sc0.biaxial.dt
                                         : (bed_meta.contains("dt_s") && bed_meta["dt_s"].is_number() ? bed_meta["dt_s"].get<double>()
                                                                                                       : sc0.deposit.dt);
