@@ -16,6 +16,9 @@
 #include "core/measure/biaxial_measure.hpp"
 #include "core/model/biaxial_sample.hpp"
 #include "core/phases/biaxial.hpp"
+#include "core/io/shapes_io.hpp"
+#include "core/measure/pile_forces.hpp"
+#include "core/model/deposit.hpp"
 #include "tests/scenes.hpp"
 
 namespace {
@@ -279,6 +282,82 @@ TEST(Biaxial, ATooFastStrainRateIsRefusedUnlessAllowed) {
   Trial v = random_packing(8, 8, 0.05, 0.3);
   v.spec.inertial_number = 2e-3;
   EXPECT_THROW(set_up(v, 0.0, 2e-5), InputError);
+}
+
+// A small bed (tiny's grains in a 3 m chamber: 2.4 m of bearing layer, 0.5 m of surface layer), deposited once.
+struct SmallBed {
+  Scene scene;
+  World world;
+  nlohmann::json meta;
+  double d50 = 0;
+};
+const SmallBed& small_bed() {
+  static const SmallBed b = [] {
+    SmallBed x;
+    x.scene = load_scene(std::string(PILEBED_SOURCE_DIR) + "/workflows/scales/tiny.json",
+                         {"chamber.width=3.0", "chamber.bearing_thickness=2.4", "chamber.surface_thickness=0.5",
+                          "deposit.lift_thickness=1.2"});
+    const int threads = omp_get_max_threads();
+    omp_set_num_threads(1);
+    BedReport r;
+    x.world = deposit_bed(x.scene, deposit_templates(""), x.scene.seed, &r);
+    omp_set_num_threads(threads);
+    x.meta = to_json(r);
+    x.d50 = median_particle_size(x.world);
+    return x;
+  }();
+  return b;
+}
+
+void expect_refused(const Scene& sc, const nlohmann::json& meta, const std::string& key) {
+  const SmallBed& b = small_bed();
+  try {
+    cut_biaxial_sample(b.world, meta, sc, b.d50, "bed.h5", "scene.json");
+    ADD_FAILURE() << "expected an input error naming " << key;
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << e.what();
+  }
+}
+
+// The cut keeps the layer's clumps inside the window, bit for bit; a sample larger than the layer, a depth
+// outside it and a bed without the layer are refused naming the key.
+TEST(Biaxial, TheCutKeepsTheBedsClumpsAndRefusesWhatDoesNotFit) {
+  const SmallBed& b = small_bed();
+  const Scene ok = scene_from_json(b.scene.canonical, "scene.json", {"biaxial.width_grains=4", "biaxial.height_grains=4"});
+  const BiaxialSample s = cut_biaxial_sample(b.world, b.meta, ok, b.d50, "bed.h5", "scene.json");
+  EXPECT_GE(s.grains, 16);
+  // Every clump of the sample is a bed clump of the layer with the same pose, and inside the window.
+  int matched = 0;
+  for (std::size_t k = 0; k < s.world.n_bodies(); ++k) {
+    if (s.world.bkind[k] != BodyKind::Dynamic) continue;
+    EXPECT_GE(s.world.bx[k], s.window_x0);
+    EXPECT_LT(s.world.bx[k], s.window_x1);
+    for (std::size_t j = 0; j < b.world.n_bodies(); ++j)
+      if (b.world.bx[j] == s.world.bx[k] && b.world.by[j] == s.world.by[k] && b.world.bth[j] == s.world.bth[k]) {
+        EXPECT_EQ(b.world.el[b.world.belem0[j]].mat, s.material);
+        ++matched;
+        break;
+      }
+  }
+  EXPECT_EQ(matched, s.grains);
+  // The walls touch the outermost elements and press none.
+  const PlatenForces f = measure_walls(s.world, s.walls);
+  EXPECT_GT(f.width, 4 * 0.8 * b.d50);
+  EXPECT_GT(f.height, 4 * 0.8 * b.d50);
+  expect_refused(scene_from_json(b.scene.canonical, "scene.json", {"biaxial.width_grains=4", "biaxial.height_grains=60"}),
+                 b.meta, "scene.json: biaxial.height_grains");
+  expect_refused(scene_from_json(b.scene.canonical, "scene.json", {"biaxial.width_grains=60", "biaxial.height_grains=4"}),
+                 b.meta, "scene.json: biaxial.width_grains");
+  expect_refused(scene_from_json(b.scene.canonical, "scene.json",
+                                 {"biaxial.width_grains=4", "biaxial.height_grains=4", "biaxial.depth=0.1"}),
+                 b.meta, "scene.json: biaxial.depth");
+  nlohmann::json no_surface = b.meta;
+  no_surface["surface"]["particles"] = 0;
+  expect_refused(scene_from_json(b.scene.canonical, "scene.json",
+                                 {"biaxial.layer=surface", "biaxial.width_grains=4", "biaxial.height_grains=4"}),
+                 no_surface, "bed.h5: /pilebed/stage/meta: bed.surface.particles");
+  EXPECT_THROW(scene_from_json(b.scene.canonical, "scene.json", {"biaxial.sigma3=0"}), InputError);
+  EXPECT_THROW(scene_from_json(b.scene.canonical, "scene.json", {"biaxial.sigma3=-1e5"}), InputError);
 }
 
 }  // namespace
