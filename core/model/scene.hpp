@@ -115,7 +115,7 @@ struct BiaxialSpec {
   double inertial_number = 5e-4;     // the inertial number the derived strain rate gives at sigma3
   double max_inertial_number = 1e-3; // quasi-static criterion: a strain rate above it is refused ...
   bool allow_fast = false;           // ... unless this is set (rate studies only)
-  double consolidation_time = 1.0;   // s of isotropic consolidation to sigma3 before shearing
+  double consolidation_time = 2.0;   // s of isotropic consolidation to sigma3 before shearing
   double consolidation_speed = 10;   // the walls' speed limit while consolidating, in shearing's (biaxial.hpp)
   double servo_fraction = 0.5;       // share of the stress error a servo update removes on rigid grains (biaxial.hpp)
   int servo_every = 10;              // steps between servo updates

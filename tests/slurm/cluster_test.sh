@@ -162,9 +162,9 @@ compare "lineage (stage chain of every load run)" "WITH RECURSIVE up (leaf, run_
   JOIN runs a ON a.run_id = u.run_id JOIN runs l ON l.run_id = u.leaf JOIN cases c ON c.case_id = l.case_id
   GROUP BY u.leaf ORDER BY 1, 2"
 ok_runs=$(q "$C/tiny/ensemble/index.sqlite" "SELECT count(*) FROM runs WHERE status = 'ok'" | tail -n 1)
-[ "$ok_runs" = 20 ] || { echo "cluster_test: expected 20 ok runs (2 beds x 10 stages), got $ok_runs" >&2; exit 1; }
+[ "$ok_runs" = 26 ] || { echo "cluster_test: expected 26 ok runs (2 beds x 13 stages: 10 of the piles, 3 biaxial tests), got $ok_runs" >&2; exit 1; }
 # Merging the records again adds nothing.
 again=$("$BUILD/pilebed-merge" --index "$C/tiny/ensemble/index.sqlite" $(find "$C" -name '*.record.sqlite' | sort))
 echo "$again"
-case "$again" in *" 0 run(s) added, 20 already there"*) ;; *) echo "cluster_test: a second merge changed the index" >&2; exit 1 ;; esac
+case "$again" in *" 0 run(s) added, 26 already there"*) ;; *) echo "cluster_test: a second merge changed the index" >&2; exit 1 ;; esac
 echo "cluster_test: PASSED (Slurm ${cluster_s} s, local ${local_s} s)"
