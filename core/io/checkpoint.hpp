@@ -33,7 +33,7 @@ inline constexpr const char* kCheckpointFileType = "pilebed checkpoint";
 // Bump when a reader of the previous version would misread a new file (see the schema page for
 // the rule); readers refuse versions newer than their own.
 // Version 2: content digests of the module and the root attributes (h5::seal_tree).
-inline constexpr std::int32_t kCheckpointSchemaVersion = 2;
+inline constexpr std::int32_t kCheckpointSchemaVersion = 3;
 
 // Root attributes: where the file comes from.
 struct Provenance {

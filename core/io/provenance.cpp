@@ -42,7 +42,9 @@ Provenance check_header(const h5::File& f, const std::string& path, h5::Seal sea
                      std::to_string(p.schema_version) +
                          (p.schema_version == 1 ? " (written before restart digests: run the stage that wrote it again "
                                                   "with this pilebed)"
-                                                : ""));
+                          : p.schema_version == 2 ? " (written before the contacts kept their viscous forces, which the "
+                                                    "ledger's books need: run the stage that wrote it again with this pilebed)"
+                                                  : ""));
   if (seal != h5::Seal::intact)
     throw InputError(path, "file seal", "the seal pilebed writes in the first 4 KiB of every checkpoint",
                      "none: the file was not written by pilebed, or its first bytes were overwritten");
