@@ -14,9 +14,10 @@
 // v needs an error v k_n N k dt / (α L) to move at all (tens of per cent of σ3 at the default rates). So the
 // servo is proportional-integral: the integral part adds G e / n_I each update (n_I =
 // biaxial.servo_integral_updates) and carries the wall's steady speed, the proportional part takes out
-// the error. On a random sample of 800 discs (tests/test_biaxial.cpp) α = 0.5 with n_I = 50 left the
-// interval means of σ3 up to 9% off (2% on average), α = 0.8 with n_I = 4 within 0.7% (0.17%): the
-// defaults. v_max = ε̇ max(W, H) keeps the walls as slow as the platens.
+// the error. On a random sample of 800 discs α = 0.5 with n_I = 50 left the interval means of σ3 up to 9%
+// off, α = 0.5 with n_I = 4 (the defaults) within 0.94% (0.25% on average); α = 0.8 tracked a little
+// closer but made a hexagonal lattice ring during consolidation (results_schema/biaxial.md). v_max =
+// ε̇ max(W, H) keeps the walls as slow as the platens.
 //
 // Quasi-static: the inertial number I = ε̇ d50 √(ρ / p) (p = (σ1 + σ3)/2, the 2D mean stress) is largest at the
 // start of shearing, p = σ3. The strain rate is derived from biaxial.inertial_number at σ3 unless given,
