@@ -64,6 +64,9 @@ endforeach()
 target_link_libraries(pilebed_base PRIVATE PkgConfig::XXHASH Boost::headers OpenMP::OpenMP_CXX)
 target_link_libraries(pilebed_engine PUBLIC pilebed_base OpenMP::OpenMP_CXX)
 target_link_libraries(pilebed_model PUBLIC pilebed_engine nlohmann_json::nlohmann_json Eigen3::Eigen)
+# A scene's "extends": "<scale>" names workflows/scales/<scale>.json of this source tree ($PILEBED_SCALES first).
+set_source_files_properties(${CMAKE_SOURCE_DIR}/core/model/scene.cpp PROPERTIES
+  COMPILE_DEFINITIONS PILEBED_SCALES_DIR="${CMAKE_SOURCE_DIR}/workflows/scales")
 target_link_libraries(pilebed_measure PUBLIC pilebed_model)
 target_link_libraries(pilebed_io PUBLIC pilebed_model PRIVATE ${HDF5_C_LIBRARIES} SQLite::SQLite3)
 target_include_directories(pilebed_io PRIVATE ${HDF5_INCLUDE_DIRS})

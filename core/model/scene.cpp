@@ -1,7 +1,10 @@
 #include "core/engine/world.hpp"
 #include "core/model/scene.hpp"
 
+#include <cstdlib>
+#include <filesystem>
 #include <fstream>
+#include <set>
 #include <sstream>
 #include <variant>
 #include <vector>
@@ -345,18 +348,91 @@ Scene scene_from_json(const json& j, const std::string& file, const std::vector<
   }
 }
 
-Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
+namespace {
+
+json read_scene_file(const std::string& path, const std::string& named_by) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, "file", "a readable scene file (JSON)");
+  if (!in) {
+    if (named_by.empty()) throw InputError(path, "file", "a readable scene file (JSON)");
+    throw InputError(named_by, "extends", "a base scene that can be read", "no readable file " + path);
+  }
   std::stringstream buf;
   buf << in.rdbuf();
-  json j;
   try {
-    j = parse_json(buf.str(), path, "JSON");
+    return parse_json(buf.str(), path, "JSON");
   } catch (const json::parse_error& e) {
     throw InputError(path, "JSON at byte " + std::to_string(e.byte), "well-formed JSON", e.what());
   } catch (const json::exception& e) {
     throw InputError(path, "JSON", "numbers a double can hold", e.what());  // 1e999, say
+  }
+}
+
+// Where a base scale's name is looked up: $PILEBED_SCALES, else the scales of the source tree this was built from.
+std::string scales_dir() {
+  if (const char* e = std::getenv("PILEBED_SCALES"); e && *e) return e;
+#ifdef PILEBED_SCALES_DIR
+  return PILEBED_SCALES_DIR;
+#else
+  return "workflows/scales";
+#endif
+}
+
+bool is_scale_name(const std::string& s) {
+  if (s.empty()) return false;
+  for (char c : s)
+    if (!((c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '-')) return false;
+  return true;
+}
+
+// An object's keys over a base's: objects merge key by key, any other value replaces the base's.
+void merge_over(json& base, const json& over) {
+  for (auto it = over.begin(); it != over.end(); ++it) {
+    auto b = base.find(it.key());
+    if (it->is_object() && b != base.end() && b->is_object()) merge_over(*b, *it);
+    else base[it.key()] = *it;
+  }
+}
+
+// "extends": the scene a file changes, a base scale's name (workflows/scales/<name>.json) or a path relative to
+// the file; the file's keys are merged over the base's, which may extend another. The result has no "extends"
+// (the digest is of the resolved scene, so a file that spells out the same scene has the same digest).
+json resolve_extends(json j, const std::string& file, std::set<std::string>& chain) {
+  if (!j.is_object() || !j.contains("extends")) return j;
+  const json& e = j.at("extends");
+  if (!e.is_string() || e.get<std::string>().empty())
+    throw InputError(file, "extends", "a base scale's name (e.g. \"paper\") or a path to a scene file", e.dump());
+  const std::string name = e.get<std::string>();
+  namespace fs = std::filesystem;
+  const fs::path base = is_scale_name(name) ? fs::path(scales_dir()) / (name + ".json")
+                                            : fs::path(name).is_absolute() ? fs::path(name)
+                                                                           : fs::path(file).parent_path() / name;
+  std::error_code ec;
+  const std::string key = fs::weakly_canonical(base, ec).string();
+  if (!chain.insert(ec ? base.string() : key).second)
+    throw InputError(file, "extends", "a chain of base scenes without a loop", "\"" + name + "\" again");
+  if (chain.size() > 16) throw InputError(file, "extends", "at most 16 base scenes in a chain", "more");
+  if (!fs::is_regular_file(base, ec))
+    throw InputError(file, "extends",
+                     is_scale_name(name) ? "a base scale's name: a scene " + name + ".json in " + scales_dir()
+                                         : "a path to a scene file (relative to this file's folder)",
+                     "\"" + name + "\": no file " + base.string());
+  json resolved = resolve_extends(read_scene_file(base.string(), file), base.string(), chain);
+  if (!resolved.is_object()) throw InputError(base.string(), "scene", "a JSON object");
+  j.erase("extends");
+  merge_over(resolved, j);
+  return resolved;
+}
+
+}  // namespace
+
+Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
+  json j = read_scene_file(path, "");
+  if (j.is_object() && j.contains("extends")) {
+    check_json_depth(j, path, "scene");  // before the merge copies it
+    std::error_code ec;
+    const std::string self = std::filesystem::weakly_canonical(path, ec).string();
+    std::set<std::string> chain{ec ? path : self};
+    j = resolve_extends(std::move(j), path, chain);
   }
   return scene_from_json(j, path, overrides);
 }
