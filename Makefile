@@ -20,10 +20,11 @@ BENCH_STEPS ?= 2000
 DEB_PACKAGES := build-essential cmake git pkg-config \
   libeigen3-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libgtest-dev \
   libsqlite3-dev sqlite3 libxxhash-dev libboost-dev python3 python3-matplotlib python3-h5py python3-numpy python3-scipy \
+  python3-pandas python3-xxhash python3-pytest \
   r-cran-shapes python3-rdata \
   snakemake slurmctld slurmd slurm-client munge
 
-.PHONY: all deps build test test-kill test-cluster test-sanitize bench run paper ensemble studies calibrate clean
+.PHONY: all deps python build test test-kill test-cluster test-sanitize bench run paper ensemble studies calibrate clean
 all: build
 
 deps:
@@ -39,8 +40,19 @@ deps:
 $(BUILD)/CMakeCache.txt:
 	cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release
 
-build: deps $(BUILD)/CMakeCache.txt
+build: deps $(BUILD)/CMakeCache.txt python
 	cmake --build $(BUILD) -j $(JOBS)
+
+# The Python package (python/, `import pilebed`) for notebooks and scripts: a path file in the user's site
+# folder pointing at python/src, what an editable install writes, written without pip (Debian's pip refuses
+# to install outside a virtual environment, PEP 668, and an editable build wants python3-wheel and network
+# access). The project's own scripts and tests do not depend on it: they put python/src first on their path.
+# With a virtual environment or --break-system-packages: pip install --no-deps --no-build-isolation -e python/
+PY_SITE = $(shell /usr/bin/python3 -c 'import site; print(site.getusersitepackages() if site.ENABLE_USER_SITE else "")' 2>/dev/null)
+python:
+	@if [ -z "$(PY_SITE)" ]; then echo "python: user site packages disabled; use PYTHONPATH=$(CURDIR)/python/src"; \
+	else mkdir -p "$(PY_SITE)" && printf '%s\n' "$(CURDIR)/python/src" > "$(PY_SITE)/pilebed.pth.tmp" && \
+	  mv -f "$(PY_SITE)/pilebed.pth.tmp" "$(PY_SITE)/pilebed.pth" && echo "python: import pilebed from $(CURDIR)/python/src"; fi
 
 # Passive OpenMP waiting: on a shared 2-core machine, spinning threads of one
 # test starve the others (results do not depend on it; speed does).
@@ -85,10 +97,14 @@ bench: build
 
 # The demo pipeline: one bed, three cases, report and figures under runs/demo/. One make job: each stage
 # alone, on every core (pipeline.mk's THREADS=auto shares the cores among the stages running).
+# A user's own case: SCENE=path/to/my.json (it may "extends": "demo" and change only what differs), CASES=
+# path/to/cases.tsv (default workflows/cases.tsv), RUNS= the runs folder; the results go to RUNS/<scene's name>/.
+RUNS      ?= runs
+RUN_SCALE  = $(if $(filter command line,$(origin SCALE)),$(SCALE),$(if $(SCENE),$(basename $(notdir $(SCENE))),$(1)))
 run: build
-	$(MAKE) -f workflows/pipeline.mk SCALE=demo BUILD=$(BUILD)
-	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/demo/index.sqlite costs
-	@echo "report: runs/demo/report.md (figures in runs/demo/figures/)"
+	$(MAKE) -f workflows/pipeline.mk SCALE=$(call RUN_SCALE,demo) BUILD=$(BUILD) RUNS=$(RUNS)
+	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index $(RUNS)/$(call RUN_SCALE,demo)/index.sqlite costs
+	@echo "report: $(RUNS)/$(call RUN_SCALE,demo)/report.md (figures in $(RUNS)/$(call RUN_SCALE,demo)/figures/)"
 
 # The study scale (≈23,500 clumps): 55 minutes on 2 cores (68 before the cores were shared:
 # workflows/validation/paper_dag/); resumable. PAPER_JOBS make jobs (the cores, at most 3: the DAG has at
@@ -98,8 +114,8 @@ run: build
 # last takes the cores the others gave back.
 PAPER_JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 3 ] && n=3; echo $$n)
 paper: build
-	$(MAKE) -f workflows/pipeline.mk -j$(PAPER_JOBS) SCALE=paper BUILD=$(BUILD)
-	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index runs/paper/index.sqlite costs
+	$(MAKE) -f workflows/pipeline.mk -j$(PAPER_JOBS) SCALE=$(call RUN_SCALE,paper) BUILD=$(BUILD) RUNS=$(RUNS)
+	@echo "where the time went (pilebed-query costs):"; $(BUILD)/pilebed-query --index $(RUNS)/$(call RUN_SCALE,paper)/index.sqlite costs
 
 # An ensemble: N beds of SCALE from the seeds SEED0 .. SEED0 + N − 1 (each seed keys every random number
 # of its bed, so bed k is the same on any machine and thread count; the seed is recorded in the index),
@@ -108,7 +124,7 @@ paper: build
 # cores (pipeline.mk's THREADS=auto: never more threads than cores). Re-running continues: finished beds are not redone, a killed stage
 # resumes from its rolling checkpoint.
 N     ?= 5
-SCALE ?= demo
+SCALE ?= $(if $(SCENE),$(basename $(notdir $(SCENE))),demo)
 SEED0 ?= 1
 ENSEMBLE_RUNS = runs/ensemble
 ENSEMBLE_DIR  = $(ENSEMBLE_RUNS)/$(SCALE)

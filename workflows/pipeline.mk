@@ -6,6 +6,13 @@
 #                                                        alone on every core, then the branches side by side,
 #                                                        the stages sharing the cores)
 #   make -f workflows/pipeline.mk SCALE=demo SEED=2     (another bed: runs/demo/seed2/)
+#   make -f workflows/pipeline.mk SCENE=../piles/wide.json CASES=../piles/cases.tsv RUNS=../piles/runs
+#                                                       (a user's own scene and cases, outside the repository: the
+#                                                        scale is the scene file's name, here ../piles/runs/wide/)
+#
+# A user's scene may begin with "extends": "paper" (a base scale of workflows/scales/, or a path relative to the
+# scene's folder) and give only what changes (results_schema/scene.md). The scene and the case table are checked
+# before any stage runs (workflows/tools/check_inputs.py): a bad one stops make naming the file and the field.
 #
 # Grain shapes: OUTLINES=sand (default) fits the 49 real sand outlines of R's `shapes` package, as
 # the study fitted 50 real Toyoura grains; OUTLINES=generated fits 50 outlines of the built-in
@@ -18,7 +25,11 @@
 # and it continues from its newest rolling checkpoint.
 
 SHELL   := /bin/bash
-SCALE   ?= demo
+# SCENE= a scene file anywhere (default workflows/scales/$(SCALE).json); SCALE then defaults to its file name.
+SCENE   ?=
+ifeq ($(origin SCALE),undefined)
+SCALE   := $(if $(SCENE),$(basename $(notdir $(SCENE))),demo)
+endif
 BUILD   ?= build
 RUNS    ?= runs
 # Never more threads at work than cores, and no core idle while a stage could use it. THREADS=auto (the
@@ -42,7 +53,7 @@ CKPT_S  ?= 60
 SEED    ?=
 OUTLINES ?= sand
 R       := $(RUNS)/$(SCALE)$(if $(SEED),/seed$(SEED))
-SCENE   := workflows/scales/$(SCALE).json
+override SCENE := $(if $(SCENE),$(SCENE),workflows/scales/$(SCALE).json)
 INDEX   ?= $(R)/index.sqlite
 B       := $(BUILD)
 
@@ -78,7 +89,7 @@ UNSTAMPED = $(subst $(THREADS_OPT),,$(subst --checkpoint-every-s $(CKPT_S),,$(1)
 define stamp
 @$(if $(filter auto,$(THREADS)),true,workflows/tools/threads.sh $(THREADS) >/dev/null)
 @mkdir -p $(@D) $(dir $(INDEX))
-@{ printf '%s\n' '$(call UNSTAMPED,$(1))'; sha256sum $(SCENE) $(2) | cut -c1-64; } > $@.tmp
+@{ printf '%s\n' '$(call UNSTAMPED,$(1))'; sha256sum $(SCENE_FILES) $(2) | cut -c1-64; } > $@.tmp
 @if cmp -s $@.tmp $@; then rm -f $@.tmp; else mv -f $@.tmp $@; rm -f $(@D)/$(basename $(@F)).partial.h5 $(@D)/$(basename $(@F)).*.partial.h5; fi
 endef
 
@@ -100,19 +111,24 @@ $(R)/bed.h5: $(R)/shapes.h5 $(R)/bed.stamp
 # The branches: one row per case in workflows/cases.tsv (read by workflows/Snakefile too). Each case is
 # cured and loaded in its own folder from the installation it names; cases naming the same installation
 # share it, and it runs as the first of them (the open row's installation serves the closed row too).
-CASE_TABLE := workflows/cases.tsv
+CASE_TABLE := $(if $(CASES),$(CASES),workflows/cases.tsv)
+# The scene (every "extends" resolved) and the case table checked, once, before any rule: the scene's files
+# (it and its bases) are what the stamps digest.
+INPUTS_CHECKED := $(shell $(PYTHON) workflows/tools/check_inputs.py --scene '$(SCENE)' --cases '$(CASE_TABLE)' 2>&1 || echo FAILED)
+$(if $(filter FAILED,$(lastword $(INPUTS_CHECKED))),$(error $(filter-out FAILED,$(INPUTS_CHECKED))))
+SCENE_FILES := $(INPUTS_CHECKED)
 # Column $(2) of case $(1), or of every case in table order when $(1) is empty (comments and the header
 # line left out).
 case_field = $(strip $(shell awk -F'\t' '/^\#/ || $$1 == "case" || NF == 0 { next } "$(1)" == "" || $$1 == "$(1)" { print $$$(2) }' $(CASE_TABLE)))
 uniq = $(if $(1),$(firstword $(1)) $(call uniq,$(filter-out $(firstword $(1)),$(1))))
-CASES := $(call case_field,,1)
-$(if $(CASES),,$(error $(CASE_TABLE): expected at least one case row (case, install, layout, cure)))
-$(foreach c,$(CASES),$(eval CASE_INSTALL_$(c) := $(call case_field,$(c),2))$(eval CASE_LAYOUT_$(c) := $(call case_field,$(c),3))\
+CASE_NAMES := $(call case_field,,1)
+$(if $(CASE_NAMES),,$(error $(CASE_TABLE): expected at least one case row (case, install, layout, cure)))
+$(foreach c,$(CASE_NAMES),$(eval CASE_INSTALL_$(c) := $(call case_field,$(c),2))$(eval CASE_LAYOUT_$(c) := $(call case_field,$(c),3))\
   $(eval CASE_CURE_$(c) := $(filter-out -,$(call case_field,$(c),4))))
-$(foreach c,$(CASES),$(if $(and $(CASE_INSTALL_$(c)),$(CASE_LAYOUT_$(c))),,$(error $(CASE_TABLE): case $(c): expected install and layout columns)))
-INSTALLS := $(call uniq,$(foreach c,$(CASES),$(CASE_INSTALL_$(c))))
-$(foreach i,$(INSTALLS),$(eval INSTALL_CASE_$(i) := $(firstword $(foreach c,$(CASES),$(if $(filter $(i),$(CASE_INSTALL_$(c))),$(c))))))
-$(foreach c,$(CASES),$(if $(filter $(CASE_LAYOUT_$(c)),$(CASE_LAYOUT_$(INSTALL_CASE_$(CASE_INSTALL_$(c))))),,\
+$(foreach c,$(CASE_NAMES),$(if $(and $(CASE_INSTALL_$(c)),$(CASE_LAYOUT_$(c))),,$(error $(CASE_TABLE): case $(c): expected install and layout columns)))
+INSTALLS := $(call uniq,$(foreach c,$(CASE_NAMES),$(CASE_INSTALL_$(c))))
+$(foreach i,$(INSTALLS),$(eval INSTALL_CASE_$(i) := $(firstword $(foreach c,$(CASE_NAMES),$(if $(filter $(i),$(CASE_INSTALL_$(c))),$(c))))))
+$(foreach c,$(CASE_NAMES),$(if $(filter $(CASE_LAYOUT_$(c)),$(CASE_LAYOUT_$(INSTALL_CASE_$(CASE_INSTALL_$(c))))),,\
   $(error $(CASE_TABLE): case $(c): expected layout $(CASE_LAYOUT_$(INSTALL_CASE_$(CASE_INSTALL_$(c)))), the layout of installation $(CASE_INSTALL_$(c)))))
 
 # Installation: the single pile, and the three-pile row that both row cases share.
@@ -131,7 +147,7 @@ $(R)/$(1)/cured.h5: $(R)/$(CASE_INSTALL_$(1))/installed.h5 $(R)/$(1)/cured.stamp
 	$(if $(filter-out $(1),$(CASE_INSTALL_$(1))),@mkdir -p $$(@D))
 	$$(CURE_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1))$(if $(CASE_CURE_$(1)), $(patsubst %,--set %,$(CASE_CURE_$(1))))
 endef
-$(foreach c,$(CASES),$(eval $(call cure_rule,$(c))))
+$(foreach c,$(CASE_NAMES),$(eval $(call cure_rule,$(c))))
 
 # Loading: every case pushed a further 0.1 D; capacities go to the index.
 define load_rule
@@ -139,7 +155,7 @@ $(R)/$(1)/loaded.stamp: FORCE ; $$(call stamp,$$(LOAD_CMD) --case $(1) --set pil
 $(R)/$(1)/loaded.h5: $(R)/$(1)/cured.h5 $(R)/$(1)/loaded.stamp
 	$$(LOAD_CMD) --case $(1) --set pile.layout=$(CASE_LAYOUT_$(1))
 endef
-$(foreach c,$(CASES),$(eval $(call load_rule,$(c))))
+$(foreach c,$(CASE_NAMES),$(eval $(call load_rule,$(c))))
 
 # The soil measured: a virtual biaxial test of each layer of workflows/soil.tsv at each of its confining
 # stresses, on the bed the piles meet (pilebed-biaxial; soil/<layer>_<sigma3>kPa.h5).
@@ -161,18 +177,18 @@ SOIL := $(foreach t,$(SOIL_TESTS),$(R)/soil/$(t).h5)
 .PHONY: soil
 soil: $(SOIL)
 
-LOADED := $(foreach c,$(CASES),$(R)/$(c)/loaded.h5)
+LOADED := $(foreach c,$(CASE_NAMES),$(R)/$(c)/loaded.h5)
 # The cases loaded, without the per-bed report (what an ensemble of beds in one index needs).
 loaded: $(LOADED)
 # Every stamp, brought up to date without running a stage: workflows/Snakefile has make write its stamps,
 # so that both tools keep one definition of them and can share a runs folder.
 STAMPS := $(R)/shapes.stamp $(R)/bed.stamp $(foreach i,$(INSTALLS),$(R)/$(i)/installed.stamp) \
-          $(foreach c,$(CASES),$(R)/$(c)/cured.stamp $(R)/$(c)/loaded.stamp) $(foreach t,$(SOIL_TESTS),$(R)/soil/$(t).stamp)
+          $(foreach c,$(CASE_NAMES),$(R)/$(c)/cured.stamp $(R)/$(c)/loaded.stamp) $(foreach t,$(SOIL_TESTS),$(R)/soil/$(t).stamp)
 stamps: $(STAMPS)
 
 # The report: Table 2 beside the study's, ratios, energy errors, wall times, figures.
-$(R)/report.md: $(LOADED) $(SOIL) workflows/report.py workflows/figures/figures.py workflows/json_read.py
-	$(PYTHON) workflows/report.py --runs $(R) --index $(INDEX) --query $(B)/pilebed-query --out $@
+$(R)/report.md: $(LOADED) $(SOIL) workflows/report.py workflows/figures/figures.py $(wildcard python/src/pilebed/*.py)
+	$(PYTHON) workflows/report.py --runs $(R) --index $(INDEX) --cases $(CASE_TABLE) --query $(B)/pilebed-query --out $@
 
 # What interrupted stages left beside their outputs, never a result nor a rolling checkpoint (a stage
 # resumes from those): `.<name>.finishing` (killed between its renames) and `.<name>.lock` (its holder
