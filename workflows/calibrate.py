@@ -16,11 +16,14 @@ usage: calibrate.py --bed BED.h5 --scene SCENE.json --layer bearing --target-phi
 """
 import argparse
 import csv
-import io
-import json
 import os
 import subprocess
 import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "python", "src"))
+import pilebed  # noqa: E402
+from pilebed import atomic, commands  # noqa: E402
+from pilebed.scripts import run_main  # noqa: E402
 
 
 def fail(msg):
@@ -31,19 +34,15 @@ def fail(msg):
 def run_test(a, friction_deg, n):
     out = os.path.join(a.work, f"try{n}_{friction_deg:.4f}deg.h5")
     pair = f"{a.layer}_layer/{a.layer}_layer"
-    cmd = [os.path.join(a.build, "pilebed-biaxial"), "--in", a.bed, "--scene", a.scene, "--index", a.index,
-           "--threads", str(a.threads), "--out", out,
-           "--set", f"biaxial.layer={a.layer}", "--set", f"biaxial.sigma3={a.sigma3_kpa * 1e3:g}",
-           "--set", "materials.source=as_published",
-           "--set", f"materials.overrides.{pair}.friction_deg={friction_deg:.6g}"] + sum((["--set", s] for s in a.set), [])
+    cmd = commands.stage("biaxial", build=a.build, inp=a.bed, out=out, scene=a.scene, index=a.index, scale=None,
+                         threads=a.threads, resume=False,
+                         sets=[f"biaxial.layer={a.layer}", f"biaxial.sigma3={a.sigma3_kpa * 1e3:g}",
+                               "materials.source=as_published",
+                               f"materials.overrides.{pair}.friction_deg={friction_deg:.6g}"] + a.set)
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         fail(f"pilebed-biaxial at friction {friction_deg:g} deg exited {res.returncode}:\n{res.stderr.strip()}")
-    q = subprocess.run([os.path.join(a.build, "pilebed-query"), "--index", a.index, "--format", "csv", "soil"],
-                       capture_output=True, text=True)
-    if q.returncode != 0:
-        fail(f"pilebed-query soil: {q.stderr.strip()}")
-    rows = [r for r in csv.DictReader(io.StringIO(q.stdout))]
+    rows = pilebed.open_index(a.index, query=os.path.join(a.build, "pilebed-query")).query_text("soil")
     if not rows:
         fail(f"{a.index}: soil: expected the test just run, found none")
     r = max(rows, key=lambda r: int(r["run_id"]))  # the newest
@@ -103,12 +102,12 @@ def main():
         best = min(tries, key=lambda t: abs(t[1] - a.target_phi))
     converged = abs(best[1] - a.target_phi) <= a.tol
 
-    with open(os.path.join(a.work, "tries.csv") + ".tmp", "w", newline="") as f:
+    def write_tries(f):
         wr = csv.writer(f)
         wr.writerow(["try", "friction_deg", "phi_peak_deg", "phi_cv_deg", "inertial_number_max", "file"])
         for i, t in enumerate(tries, 1):
             wr.writerow([i, f"{t[0]:.6g}", f"{t[1]:.4f}", f"{t[2]:.4f}", f"{t[3]:.3g}", os.path.basename(t[4])])
-    os.replace(os.path.join(a.work, "tries.csv") + ".tmp", os.path.join(a.work, "tries.csv"))
+    atomic.write_with(os.path.join(a.work, "tries.csv"), write_tries, newline="")
     if not converged:
         fail(f"no try within {a.tol} deg of {a.target_phi} deg in {len(tries)} tries (closest: {best[1]:.2f} deg at "
              f"{best[0]:.3f} deg; the tries are in {a.work}/tries.csv): a small sample's scatter may exceed the tolerance")
@@ -118,15 +117,11 @@ def main():
               "calibrated": {"layer": a.layer, "target_phi_peak_deg": a.target_phi, "phi_peak_deg": best[1],
                              "phi_cv_deg": best[2], "sigma3_kPa": a.sigma3_kpa, "tries": len(tries),
                              "bed": os.path.abspath(a.bed), "tolerance_deg": a.tol}}
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(record, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, a.out)
+    atomic.write_json(a.out, record, indent=2)
     print(f"calibrate: {a.layer} layer: interparticle friction {best[0]:.3f} deg gives phi_peak {best[1]:.2f} deg "
           f"(target {a.target_phi}) at sigma3 {a.sigma3_kpa:g} kPa in {len(tries)} tries; the scene's \"materials\": "
           f"{a.out} (key materials)")
 
 
 if __name__ == "__main__":
-    main()
+    run_main("calibrate.py", main)

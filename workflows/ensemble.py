@@ -12,8 +12,6 @@ each bed as a dot.
 """
 import argparse
 import os
-import sqlite3
-import subprocess
 import sys
 
 import matplotlib
@@ -21,20 +19,23 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-import json_read  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "python", "src"))
+import pilebed  # noqa: E402
+from pilebed import atomic, jsonread, reference  # noqa: E402
+from pilebed.scripts import fail, run_main  # noqa: E402
 
+# The study's three cases (their Table 2 is the comparison), in the case table's order and colours.
 CASES = [("single_open", "single, open"), ("three_open", "three-pile centre, open"),
          ("three_closed", "three-pile centre, closed")]
 # The study's Table 2 (kN/m at 0.1 D): R_p + R_s, R_p, R_s.
-STUDY = {"single_open": (28412, 25504, 2870), "three_open": (23054, 21360, 1503), "three_closed": (19185, 15400, 3785)}
+STUDY = {c: (v["R_t"], v["R_p"], v["R_s"]) for c, v in reference.TABLE2.items()}
+GO, GC = reference.GROUP_RATIO["three_open"], reference.GROUP_RATIO["three_closed"]
 COLOURS = {"single_open": "tab:blue", "three_open": "tab:orange", "three_closed": "tab:green"}
 
 
-def query(binary, index, *args):
-    r = subprocess.run([binary, "--index", index, "--format", "json", *args], capture_output=True, text=True)
-    if r.returncode != 0:
-        sys.exit(f"ensemble.py: {' '.join([binary, *args])} failed (exit {r.returncode}): {r.stderr.strip()}")
-    return json_read.loads(r.stdout, f"{binary} --index {index}")
+def query(ix, *args):
+    """Every digit of `pilebed-query … --format json ARGS` on the ensemble's index."""
+    return jsonread.loads(ix.query_output(*args, format="json"), f"pilebed-query --index {ix.path}")
 
 
 def interval(row, scale=1.0, digits=2):
@@ -53,27 +54,25 @@ def main():
     ap.add_argument("--scale", default=None, help="the scale to report (default: the only one in the index)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
-    if not os.path.exists(a.index):
-        sys.exit(f"ensemble.py: {a.index}: expected the ensemble's index (SQLite), it does not exist")
-    t2 = query(a.query, a.index, "table2", "--ensemble")
-    gr = query(a.query, a.index, "ratios", "--ensemble")
+    ix = pilebed.open_index(a.index, query=a.query)
+    t2 = query(ix, "table2", "--ensemble")
+    gr = query(ix, "ratios", "--ensemble")
     scales = sorted({r["scale"] for r in t2})
     if a.scale is None:
         if len(scales) != 1:
-            sys.exit(f"ensemble.py: {a.index}: expected one scale, found {', '.join(scales) or 'none'}; give --scale")
+            fail("ensemble.py", f"{a.index}: expected one scale, found {', '.join(scales) or 'none'}; give --scale")
         a.scale = scales[0]
     t2 = {(r["case_name"], r["quantity"]): r for r in t2 if r["scale"] == a.scale}
     gr = {r["quantity"]: r for r in gr if r["scale"] == a.scale}
     missing = [c for c, _ in CASES if (c, "R_t") not in t2]
     if missing:
-        sys.exit(f"ensemble.py: {a.index}: table2 --ensemble: expected the cases of every bed; missing {', '.join(missing)}")
+        fail("ensemble.py", f"{a.index}: table2 --ensemble: expected the cases of every bed; missing {', '.join(missing)}")
     # Per-bed values for the dots of the figure (the same rows the ensemble pooled).
-    db = sqlite3.connect(f"file:{a.index}?mode=ro", uri=True)
     per_bed = {}
-    for case, R_t, R_p, ratio in db.execute(
-            "SELECT case_name, R_t, R_p, R_t_ratio FROM table2 WHERE scale = ? ORDER BY bed_run_id", (a.scale,)):
-        per_bed.setdefault(case, []).append((R_t, R_p / R_t if R_t else None, ratio))
-    db.close()
+    for r in ix.rows("SELECT case_name, R_t, R_p, R_t_ratio FROM table2 WHERE scale = ? ORDER BY bed_run_id", (a.scale,)):
+        R_t, R_p = r["R_t"], r["R_p"]
+        per_bed.setdefault(r["case_name"], []).append((R_t, R_p / R_t if R_t else None, r["R_t_ratio"]))
+    ix.close()
 
     n = t2[("single_open", "R_t")]["beds"]
     seeds = t2[("single_open", "R_t")]["seeds"]
@@ -102,12 +101,13 @@ def main():
     d = gr.get("open_minus_closed_R_p_plus_R_s_ratio")
     if d and d["ci95_low"] is not None:
         if d["ci95_low"] > 0:
-            verdict = "the open ratio is above the closed one (the study's order, 0.81 > 0.68): the interval of the paired difference excludes zero"
+            verdict = (f"the open ratio is above the closed one (the study's order, {GO:.2f} > {GC:.2f}): the interval of "
+                       "the paired difference excludes zero")
         elif d["ci95_high"] < 0:
             verdict = "the open ratio is below the closed one (against the study's order): the interval of the paired difference excludes zero"
         else:
             verdict = "the open and closed ratios are not distinguishable at 95%: the interval of the paired difference contains zero"
-        L.append(f"\nOn these {d['beds']} beds {verdict}. The study's difference is 0.81 − 0.68 = 0.13.\n")
+        L.append(f"\nOn these {d['beds']} beds {verdict}. The study's difference is {GO:.2f} − {GC:.2f} = {GO - GC:.2f}.\n")
 
     fig, ax = plt.subplots(1, 3, figsize=(13, 4.2))
     for i, (c, label) in enumerate(CASES):
@@ -135,17 +135,12 @@ def main():
     fig.suptitle(f"Ensemble of {n} beds, scale {a.scale}: mean with 95% confidence interval (Student t over beds)",
                  fontsize=11)
     fig.tight_layout()
-    png = os.path.join(fig_dir, "ensemble.png")
-    fig.savefig(png, dpi=130)
-    fig.savefig(os.path.join(fig_dir, "ensemble.pdf"))
+    png = atomic.save_figure(fig, os.path.join(fig_dir, "ensemble.png"), dpi=130)
     plt.close(fig)
     L.append(f"![Ensemble: mean and 95% CI per case]({os.path.relpath(png, out_dir)})\n")
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(L) + "\n")
-    os.replace(tmp, a.out)
+    atomic.write_text(a.out, "\n".join(L) + "\n")
     print(f"ensemble: {a.out} ({n} beds, figure {os.path.relpath(png)})")
 
 
 if __name__ == "__main__":
-    main()
+    run_main("ensemble.py", main)

@@ -2,35 +2,28 @@
 """The run report: the study's Table 2 beside this run's, ratios, energy errors, wall times, figures.
 
 Every number comes from the SQLite index (the capacities, ledgers and timings the stages recorded);
-the figures come from the checkpoints. Written next to the figures as report.md.
+the figures come from the checkpoints; both read through the pilebed package (python/). Written next to the
+figures as report.md. The columns are the cases of the case table (--cases, workflows/cases.tsv by default);
+the study's numbers stand beside the cases the study has.
 
-usage: report.py --runs RUNS/SCALE --index INDEX --out report.md [--query pilebed-query]
+usage: report.py --runs RUNS/SCALE --index INDEX --out report.md [--cases CASES.tsv] [--query pilebed-query]
 """
 import argparse
-import csv
-import io
 import os
-import sqlite3
-import subprocess
 import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "figures"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "python", "src"))
 import figures  # noqa: E402
+import pilebed  # noqa: E402
+from pilebed import atomic, reference  # noqa: E402
+from pilebed import cases as case_table  # noqa: E402
+from pilebed.scripts import fail, run_main  # noqa: E402
 
 # The study's Table 2 (kN per metre), for comparison only: different particles and bed.
-STUDY = {
-    "single_open": {"R_t": 28412, "R_p": 25504, "R_s": 2870},
-    "three_open": {"R_t": 23054, "R_p": 21360, "R_s": 1503},
-    "three_closed": {"R_t": 19185, "R_p": 15400, "R_s": 3785},
-}
-CASES = ["single_open", "three_open", "three_closed"]
-Q_T = 7000.0  # kN/m², the load-test average the study quotes
-
-
-def rows(db, sql, args=()):
-    cur = db.execute(sql, args)
-    cols = [c[0] for c in cur.description]
-    return [dict(zip(cols, r)) for r in cur.fetchall()]
+STUDY = reference.TABLE2
+Q_T = reference.Q_T_KN_M2  # kN/m², the load-test average the study quotes
+CASES = list(case_table.read_cases())
 
 
 def fmt(v, digits=0):
@@ -39,14 +32,14 @@ def fmt(v, digits=0):
     return f"{v:,.{digits}f}"
 
 
-def soil(w, query, index):
+def soil(w, ix):
     """The soil measured: the bed's biaxial tests and their Mohr–Coulomb envelopes (`pilebed-query soil`)."""
     def table(*args):
-        res = subprocess.run([query, "--index", index, "--format", "csv", "soil", *args], capture_output=True, text=True)
-        if res.returncode != 0:
-            w(f"(`pilebed-query soil {' '.join(args)}` failed: {res.stderr.strip()})\n")
+        try:
+            return ix.query_text("soil", *args)
+        except pilebed.Error as e:
+            w(f"(`pilebed-query soil {' '.join(args)}` failed: {e.got})\n")
             return None
-        return list(csv.DictReader(io.StringIO(res.stdout)))
     tests = table()
     if not tests:
         return
@@ -79,13 +72,13 @@ def soil(w, query, index):
       "(the tiny scale) is a smoke test, not an element test.\n")
 
 
-def costs(w, query, index):
+def costs(w, ix):
     """Where the time went, from `pilebed-query costs` (the metrics each stage records of its steps)."""
-    res = subprocess.run([query, "--index", index, "--format", "csv", "costs"], capture_output=True, text=True)
-    if res.returncode != 0:
-        w(f"(`pilebed-query costs` failed: {res.stderr.strip()})\n")
+    try:
+        rows = ix.query_text("costs")
+    except pilebed.Error as e:
+        w(f"(`pilebed-query costs` failed: {e.got})\n")
         return
-    rows = list(csv.DictReader(io.StringIO(res.stdout)))
     num = lambda r, k: float(r[k]) if r.get(k) not in (None, "") else None  # noqa: E731
     pct = lambda r, k: "–" if num(r, k) is None else f"{100 * num(r, k):.0f}%"  # noqa: E731
 
@@ -122,21 +115,24 @@ def main():
     ap.add_argument("--runs", required=True)
     ap.add_argument("--index", required=True)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--cases", default=None, help="the case table (default workflows/cases.tsv)")
     ap.add_argument("--query", default=None, help="pilebed-query binary (its table2 output is embedded verbatim)")
     a = ap.parse_args()
 
-    if not os.path.exists(a.index):
-        sys.exit(f"report.py: {a.index}: expected the run index (SQLite), it does not exist")
-    db = sqlite3.connect(f"file:{a.index}?mode=ro", uri=True)
+    global CASES
+    if a.cases:
+        CASES = list(case_table.read_cases(a.cases))
+        figures.set_cases(a.cases)
+    ix = pilebed.open_index(a.index, query=a.query if a.query and os.path.exists(a.query) else None)
 
-    t2 = {r["case_name"]: r for r in rows(db, "SELECT * FROM table2 ORDER BY bed_run_id DESC")}
-    caps = {r["case_name"]: r for r in rows(db, "SELECT * FROM case_capacities ORDER BY bed_run_id DESC")}
+    t2 = {r["case_name"]: r for r in ix.rows("SELECT * FROM table2 ORDER BY bed_run_id DESC")}
+    caps = {r["case_name"]: r for r in ix.rows("SELECT * FROM case_capacities ORDER BY bed_run_id DESC")}
     missing = [c for c in CASES if c not in t2]
     if missing:
-        sys.exit(f"report.py: {a.index}: table2: expected the cases {', '.join(CASES)}; missing {', '.join(missing)}")
-    gr = rows(db, "SELECT * FROM group_ratios ORDER BY bed_run_id DESC LIMIT 1")
+        fail("report.py", f"{a.index}: table2: expected the cases {', '.join(CASES)}; missing {', '.join(missing)}")
+    gr = ix.rows("SELECT * FROM group_ratios ORDER BY bed_run_id DESC LIMIT 1")
     gr = gr[0] if gr else {}
-    scale = t2["single_open"]["scale"]
+    scale = t2[CASES[0]]["scale"]
     D = figures.pile_diameter(a.runs)
 
     figdir = os.path.join(os.path.dirname(os.path.abspath(a.out)), "figures")
@@ -158,7 +154,8 @@ def main():
             cells.append(f"{fmt(r[key] / 1e3)} ({fmt(r[ratio_key], 2)})")
         w(f"| {label}, this run | " + " | ".join(cells) + " |")
         base = STUDY["single_open"][key]
-        w(f"| {label}, study | " + " | ".join(f"{fmt(STUDY[c][key])} ({STUDY[c][key] / base:.2f})" for c in CASES) + " |")
+        w(f"| {label}, study | " + " | ".join(f"{fmt(STUDY[c][key])} ({STUDY[c][key] / base:.2f})" if c in STUDY else "–"
+                                            for c in CASES) + " |")
     w("\nRatios in brackets are to the single open pile on the same bed.\n")
 
     w("## Decomposition and design values (reported pile: single or centre)\n")
@@ -178,19 +175,11 @@ def main():
     w("| case | wall model | R_p/R_t | R_p_cap/R_t | ring share beneath the tip | D/d50 | plug length at depth (m) | PLR | IFR, last D of driving | driven |")
     w("|---|---|---|---|---|---|---|---|---|---|")
 
-    def metrics_of(run_id):
-        return {r["name"]: r["value"] for r in rows(db, "SELECT name, value FROM metrics WHERE run_id = ?", (run_id,))}
-
-    def parent(run_id):
-        r = rows(db, "SELECT parent_run_id FROM runs WHERE run_id = ?", (run_id,))
-        return r[0]["parent_run_id"] if r else None
-
     for c in CASES:
         lid = t2[c]["load_run_id"]
-        lm = metrics_of(lid)
-        im = metrics_of(parent(parent(lid)))
-        wm = rows(db, "SELECT value FROM parameters WHERE run_id = ? AND name = 'pile.wall_model'", (lid,))
-        model = wm[0]["value"].strip('"') if wm else "–"
+        lm = ix.metrics_of(lid)
+        im = ix.metrics_of(ix.parent(ix.parent(lid)))
+        model = ix.parameters(lid).get("pile.wall_model", "–")
         mode = {1.0: "plugged", 0.5: "partially plugged", 0.0: "coring"}.get(im.get("plugged"), "–")
         w(f"| {c} | {model} | {fmt(lm.get('R_p_over_R_t'), 2)} | {fmt(lm.get('R_p_cap_over_R_t'), 2)} | "
           f"{fmt(lm.get('ring_share'), 2)} | {fmt(lm.get('D_over_d50'), 1)} | {fmt(im.get('plug_length'), 2)} | "
@@ -204,14 +193,16 @@ def main():
     w("## Group-pile reduction ratios (centre pile of the row ÷ single pile, same bed)\n")
     w("| | R_t = R_p + R_s + R_fe | R_p + R_s | study (R_p + R_s) |")
     w("|---|---|---|---|")
-    w(f"| three-pile, open | {fmt(gr.get('three_open_R_t_ratio'), 2)} | {fmt(gr.get('three_open_R_p_plus_R_s_ratio'), 2)} | 0.81 |")
-    w(f"| three-pile, closed | {fmt(gr.get('three_closed_R_t_ratio'), 2)} | {fmt(gr.get('three_closed_R_p_plus_R_s_ratio'), 2)} | 0.68 |")
+    w(f"| three-pile, open | {fmt(gr.get('three_open_R_t_ratio'), 2)} | {fmt(gr.get('three_open_R_p_plus_R_s_ratio'), 2)} | "
+      f"{reference.GROUP_RATIO['three_open']:.2f} |")
+    w(f"| three-pile, closed | {fmt(gr.get('three_closed_R_t_ratio'), 2)} | {fmt(gr.get('three_closed_R_p_plus_R_s_ratio'), 2)} | "
+      f"{reference.GROUP_RATIO['three_closed']:.2f} |")
     w("")
 
     w("## Every stage: energy balance and wall time\n")
     w("| run | case | stage | steps | wall time (s) | W_boundary (J) | D_visc (J) | D_fric (J) | err (J) | err / turnover |")
     w("|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows(db, """SELECT r.run_id, COALESCE(c.name, '(shared)') AS case_name, r.stage, r.steps, r.wall_time_s,
+    for r in ix.rows("""SELECT r.run_id, COALESCE(c.name, '(shared)') AS case_name, r.stage, r.steps, r.wall_time_s,
                                 l.W_boundary AS w_boundary, l.D_visc AS d_visc, l.D_fric AS d_fric, l.err_abs, l.err_rel
                          FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id
                          LEFT JOIN ledger l ON l.run_id = r.run_id
@@ -222,24 +213,23 @@ def main():
     w("\nThe yardstick of a published 2D DEM pile study for a quasi-static run: energy residual within 5%.\n")
 
     if a.query and os.path.exists(a.query):
-        soil(w, a.query, a.index)
-        costs(w, a.query, a.index)
-        res = subprocess.run([a.query, "--index", a.index, "table2"], capture_output=True, text=True)
-        if res.returncode == 0:
+        soil(w, ix)
+        costs(w, ix)
+        try:
+            table = ix.query_output("table2")
             w("## The same table from `pilebed-query table2`\n")
-            w("```\n" + res.stdout.rstrip() + "\n```\n")
+            w("```\n" + table.rstrip() + "\n```\n")
+        except pilebed.Error:
+            pass
 
     w("## Figures\n")
     for title, path in made:
         rel = os.path.relpath(path, os.path.dirname(os.path.abspath(a.out)))
         w(f"### {title}\n\n![{title}]({rel})\n")
 
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(out) + "\n")
-    os.replace(tmp, a.out)
+    atomic.write_text(a.out, "\n".join(out) + "\n")
     print(f"report: {a.out} ({len(made)} figures in {figdir})")
 
 
 if __name__ == "__main__":
-    main()
+    run_main("report.py", main)

@@ -34,22 +34,20 @@ knob, and the recommended setting of each knob) is rewritten from the index at t
 import argparse
 import csv
 import io
-import json
 import os
-import sqlite3
 import statistics
 import subprocess
 import sys
 import time
 
-import json_read
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "python", "src"))
+import pilebed  # noqa: E402
+from pilebed import atomic, commands, jsonread, stats  # noqa: E402
+from pilebed import cases as case_table  # noqa: E402
+from pilebed.scripts import run_main  # noqa: E402
 
-# case: (pile layout, installation folder, overrides of its cure), as workflows/cases.tsv has them.
-CASES = {
-    "single_open": ("single", "single_open", []),
-    "three_open": ("three", "three", []),
-    "three_closed": ("three", "three", ["cure.plug=frozen"]),
-}
+# case: (pile layout, installation folder, overrides of its cure), from workflows/cases.tsv.
+CASES = {c.name: (c.layout, c.install, c.cure) for c in case_table.read_cases().values()}
 STAGES = ["deposit", "install", "cure", "load"]
 QS_TOL = 0.03      # the quasi-static criterion: R_t within 3% ...
 ENERGY_TOL = 0.05  # ... and the energy residual within 5% (MDPI Geotechnics 6(1):9)
@@ -143,7 +141,7 @@ class Runner:
         self.log = f"{self.dir}/studies.log"
         self.last_line = ""
         sp = f"{self.dir}/stopped.json"
-        self.stopped = json_read.load(sp) if os.path.exists(sp) else {}
+        self.stopped = jsonread.load(sp) if os.path.exists(sp) else {}
 
     def sh(self, cmd):
         with open(self.log, "a") as f:
@@ -169,19 +167,13 @@ class Runner:
                 sys.exit(f"studies: --base-variant: the variant's base case is not complete: expected {', '.join(missing)}")
             if not os.path.exists(self.index):
                 # sqlite's online backup: the copy includes what the write-ahead log still holds.
-                src = sqlite3.connect(f"file:{self.base_dir}/index.sqlite?mode=ro", uri=True)
-                dst = sqlite3.connect(self.index + ".partial")
-                src.backup(dst)
-                dst.close()
-                src.close()
-                os.replace(self.index + ".partial", self.index)
+                pilebed.index.copy_index(f"{self.base_dir}/index.sqlite", self.index)
                 # An index written by an older build is brought to this build's schema (the studies' tables).
                 if self.sh([f"{a.build}/pilebed-merge", "--index", self.index]) != 0:
                     sys.exit(f"studies: --base-variant: {self.index} could not be opened for writing (see {self.log})")
             return
         targets = [self.ckpt(c, "loaded") for c in cases]
-        cmd = ["make", "--no-print-directory", "-f", "workflows/pipeline.mk", f"SCALE={a.scale}", f"BUILD={a.build}",
-               f"RUNS={a.runs}", f"THREADS={a.threads}"] + ([f"SEED={a.seed}"] if a.seed else []) + targets
+        cmd = commands.make(targets, scale=a.scale, build=a.build, runs=a.runs, threads=a.threads, seed=a.seed)
         if self.sh(cmd) != 0:
             sys.exit(f"studies: the base case failed (see {self.log}): {' '.join(cmd)}")
 
@@ -191,20 +183,11 @@ class Runner:
             return True
         os.makedirs(os.path.dirname(out), exist_ok=True)
         a = self.a
-        exe = f"{a.build}/pilebed-{name}"
-        cmd = [exe] + (["--shapes", inp] if name == "deposit" else ["--in", inp]) + [
-            "--out", out, "--scene", self.scene, "--index", self.index, "--scale", a.scale, "--threads", str(a.threads),
-            "--resume", "--study", tag["study"], "--variant", tag["variant"], "--study-value", repr(tag["value"])]
-        if tag["reference"]:
-            cmd.append("--study-reference")
-        for x in self.base_sets:
-            cmd += ["--set", x]
-        if case:
-            cmd += ["--case", case]
-        if a.seed:
-            cmd += ["--set", f"seed={a.seed}"]
-        for s in sets:
-            cmd += ["--set", s]
+        # The make rule's command (pilebed.commands), tagged as the variant.
+        cmd = commands.stage(name, build=a.build, inp=inp, out=out, scene=self.scene, index=self.index, scale=a.scale,
+                             threads=a.threads, case=case or None, seed=a.seed, sets=list(self.base_sets) + list(sets),
+                             extra=["--study", tag["study"], "--variant", tag["variant"], "--study-value", repr(tag["value"])]
+                             + (["--study-reference"] if tag["reference"] else []))
         if self.sh(cmd) == 0:
             self.stopped.pop(f"{tag['study']}/{tag['variant']}", None)
             return True
@@ -219,7 +202,7 @@ def metric(index, stage, case, name, build, required=True):
            f" WHERE r.stage = '{stage}' AND r.status = 'ok' AND m.name = '{name}'"
            + (f" AND c.name = '{case}'" if case else "") +
            " AND r.run_id NOT IN (SELECT run_id FROM study_runs) ORDER BY r.run_id DESC LIMIT 1")
-    rows = query(build, index, "sql", sql)
+    rows = pilebed.open_index(index).rows(sql)
     if not rows:
         if not required:
             return None
@@ -234,9 +217,9 @@ def base_scene(index, case, build):
            " JOIN cases c ON c.case_id = r.case_id WHERE r.stage = 'load' AND r.status = 'ok'"
            f" AND c.name = '{case}' AND r.run_id NOT IN (SELECT run_id FROM study_runs) ORDER BY r.run_id DESC LIMIT 1)")
     scene = {}
-    for row in query(build, index, "sql", sql):
+    for row in pilebed.open_index(index).rows(sql):
         sec, _, key = row["name"].partition(".")
-        v = json_read.loads(row["value"], index, f"parameter {row['name']}")
+        v = jsonread.loads(row["value"], index, f"parameter {row['name']}")
         if key:
             scene.setdefault(sec, {})[key] = v
         else:
@@ -267,7 +250,7 @@ def run_studies(a):
         if n not in table:
             sys.exit(f"studies: --studies: expected some of {', '.join(table)}, not '{n}'")
     timing_path = f"{R.dir}/timing.json"
-    timing = json_read.load(timing_path) if os.path.exists(timing_path) else {}
+    timing = jsonread.load(timing_path) if os.path.exists(timing_path) else {}
     for n in names:
         first, variants, ref, _, _ = table[n]
         t0 = time.monotonic()
@@ -302,17 +285,14 @@ def run_studies(a):
             t1 = time.monotonic()
             timing[n] = timing.get(n, 0.0) + (t1 - t0)
             t0 = t1
-            with open(timing_path, "w") as f:
-                json.dump(timing, f, indent=1)
-        with open(f"{R.dir}/stopped.json", "w") as f:
-            json.dump(R.stopped, f, indent=1)
+            atomic.write_json(timing_path, timing)
+        atomic.write_json(f"{R.dir}/stopped.json", R.stopped)
     return R, table, timing
 
 
 def query(build, index, *args):
-    out = subprocess.run([f"{build}/pilebed-query", "--index", index, "--format", "csv"] + list(args),
-                         capture_output=True, text=True, check=True).stdout
-    return list(csv.DictReader(io.StringIO(out)))
+    """Rows of `pilebed-query … --format csv ARGS` as text, as the report formats them."""
+    return pilebed.open_index(index, query=f"{build}/pilebed-query").query_text(*args)
 
 
 def num(x):
@@ -368,11 +348,12 @@ def report(a, R, table, timing):
     rows = query(a.build, R.index, "studies")
     figs = f"{R.dir}/figures"
     os.makedirs(figs, exist_ok=True)
-    with open(f"{R.dir}/studies.csv", "w") as f:
+    def write_rows(f):
         if rows:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
+    atomic.write_with(f"{R.dir}/studies.csv", write_rows)
     out = [f"# Speed against accuracy — scale `{a.scale}`" + (f", bed seed {a.seed}" if a.seed else ""), "",
            f"Index `{R.index}`; every number is `pilebed-query --index {R.index} studies` (also `studies.csv`). Cost: "
            "wall time and steps of the stages the variant ran itself (it branches from the deepest checkpoint it "
@@ -384,7 +365,7 @@ def report(a, R, table, timing):
     stopped = {}
     sp = f"{R.dir}/stopped.json"
     if os.path.exists(sp):
-        stopped = json_read.load(sp)
+        stopped = jsonread.load(sp)
     reps = [abs(num(r["dR_t_vs_reference"])) for r in rows
             if r["study"] == "replicate" and num(r["dR_t_vs_reference"]) is not None]
     floor_rt = max(reps) if len(reps) > 1 else None
@@ -477,18 +458,8 @@ def report(a, R, table, timing):
     print(f"studies: report {R.dir}/studies.md, figures in {figs}/")
 
 
-def write_replace(path, text):
-    """The file under its name only once it is whole."""
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
-def t975(dof):
-    """The two-sided 95% Student t factor (scipy's, as workflows/validation.py uses)."""
-    from scipy.stats import t as student_t
-    return float(student_t.ppf(0.975, dof))
+write_replace = atomic.write_text
+t975 = stats.t975
 
 
 def pool_rows(per_seed):
@@ -660,7 +631,7 @@ def main():
             R = Runner(a)
             table = studies_of_base(R, a.cases[0], a.build)
             tp = f"{R.dir}/timing.json"
-            timing = json_read.load(tp) if os.path.exists(tp) else {}
+            timing = jsonread.load(tp) if os.path.exists(tp) else {}
         else:
             R, table, timing = run_studies(a)
         report(a, R, table, timing)
@@ -669,4 +640,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_main("studies.py", main)

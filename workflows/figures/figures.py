@@ -1,4 +1,4 @@
-"""Figures of a pipeline run, read from the stage checkpoints (h5py) and the index.
+"""Figures of a pipeline run, read from the stage checkpoints through the pilebed package (python/).
 
 Each figure is written as PNG and PDF and is meant to be read without the code: titles say
 what is plotted, axes carry units, legends name the cases.
@@ -13,10 +13,10 @@ what is plotted, axes carry units, legends name the cases.
 
 Series names are documented in results_schema/checkpoint.md and the stage sources.
 """
+import functools
 import os
 import sys
 
-import h5py
 import matplotlib
 
 matplotlib.use("Agg")
@@ -25,26 +25,47 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection
 import matplotlib.tri as mtri  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # workflows/: json_read
-import json_read  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "python", "src"))
+import pilebed  # noqa: E402
+from pilebed import atomic  # noqa: E402
+from pilebed import cases as case_table  # noqa: E402
 
-CASES = [("single_open", "single, open"), ("three_open", "three-pile centre, open"),
-         ("three_closed", "three-pile centre, closed (frozen plug)")]
-COLOURS = {"single_open": "tab:blue", "three_open": "tab:orange", "three_closed": "tab:green"}
+# The cases drawn: those of the case table (set_cases; workflows/cases.tsv by default), in table order.
+TABLE = case_table.read_cases()
+CASES = [(c.name, c.label) for c in TABLE.values()]
+_PALETTE = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive"]
+COLOURS = {c: _PALETTE[i % len(_PALETTE)] for i, c in enumerate(TABLE)}
+# How the driving record names an installation (the first case that names it runs it).
+INSTALL_LABELS = {"single_open": "single, open", "three": "three-pile row, centre"}
+
+
+def set_cases(path):
+    """Draw the cases of another case table (a user's own)."""
+    global TABLE, CASES, COLOURS
+    TABLE = case_table.read_cases(path)
+    CASES = [(c.name, c.label) for c in TABLE.values()]
+    COLOURS = {c: _PALETTE[i % len(_PALETTE)] for i, c in enumerate(TABLE)}
+
+
+@functools.lru_cache(maxsize=16)
+def _open(path, mtime_ns, size):
+    return pilebed.open_checkpoint(path)
+
+
+def _checkpoint(path):
+    """The checkpoint, checked as the stages check it, once per file version for all the figures."""
+    st = os.stat(path) if os.path.exists(path) else None
+    return _open(path, st.st_mtime_ns if st else 0, st.st_size if st else 0)
 
 
 def _state(path):
-    """(meta dict, series dict) of a checkpoint's stage state."""
-    with h5py.File(path, "r") as f:
-        raw = f["/pilebed/stage/meta"][()]
-        meta = json_read.loads(raw, path, "/pilebed/stage/meta")
-        series = {k: np.asarray(v[()]) for k, v in f["/pilebed/stage/series"].items()}
-    return meta, series
+    """(meta dict, series mapping) of a checkpoint's stage state."""
+    ck = _checkpoint(path)
+    return ck.meta, ck.series
 
 
 def _case_file(runs, case, stage):
-    sub = "three" if (case != "single_open" and stage == "installed") else case
-    return os.path.join(runs, sub, f"{stage}.h5")
+    return TABLE[case].file(runs, stage)
 
 
 def _reported(meta):
@@ -52,14 +73,12 @@ def _reported(meta):
 
 
 def pile_diameter(runs):
-    meta, _ = _state(_case_file(runs, "single_open", "loaded"))
+    meta, _ = _state(_case_file(runs, next(iter(TABLE)), "loaded"))
     return float(meta["piles"]["diameter"])
 
 
 def _save(fig, figdir, name):
-    png = os.path.join(figdir, name + ".png")
-    fig.savefig(png, dpi=130)
-    fig.savefig(os.path.join(figdir, name + ".pdf"))
+    png = atomic.save_figure(fig, os.path.join(figdir, name + ".png"), dpi=130)
     plt.close(fig)
     return png
 
@@ -91,15 +110,13 @@ def load_settlement(runs, figdir):
 
 def energy_ledger(runs, figdir):
     stages = [("bed", os.path.join(runs, "bed.h5"))]
+    first = case_table.installs(TABLE)
     for case, _ in CASES:
-        for st in ("installed", "cured", "loaded"):
-            p = _case_file(runs, case, st)
-            if case != "single_open" and st == "installed":
-                if case == "three_closed":
-                    continue
-                stages.append(("three: installed", p))
-            else:
-                stages.append((f"{case}: {st}", p))
+        inst = TABLE[case].install
+        if first[inst].name == case:  # an installation is drawn once, with the first case that names it
+            stages.append((f"{inst}: installed", _case_file(runs, case, "installed")))
+        for st in ("cured", "loaded"):
+            stages.append((f"{case}: {st}", _case_file(runs, case, st)))
     n = len(stages)
     cols = 4
     rows = (n + cols - 1) // cols
@@ -181,11 +198,8 @@ def contact_forces(runs, figdir):
 
 
 def _soil_kind(path):
-    """Per body (stable id): True for free soil (dynamic bodies), from the H5MD body view."""
-    with h5py.File(path, "r") as f:
-        if "/pilebed/bodies/kind" in f:  # row i = body with stable id i, as the disp_* series
-            return np.asarray(f["/pilebed/bodies/kind"][()]) == 0
-    return None
+    """Per body (row i = body with stable id i, as the disp_* series): True for free soil (dynamic bodies)."""
+    return _checkpoint(path).soil()
 
 
 def _masked_triangulation(x, y):
@@ -232,8 +246,8 @@ def driving_resistance(runs, figdir):
     """Driving record: the resistance averaged over each row's penetration (work ÷ penetration) by role,
     and the soil plug (its length against depth beside the fully coring line, and the IFR)."""
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5.5), sharey=True)
-    for case, label, path in (("single_open", "single, open", _case_file(runs, "single_open", "installed")),
-                              ("three_open", "three-pile row, centre", _case_file(runs, "three_open", "installed"))):
+    for inst, c in case_table.installs(TABLE).items():
+        case, label, path = c.name, INSTALL_LABELS.get(inst, inst), _case_file(runs, c.name, "installed")
         meta, s = _state(path)
         p = f"p{_reported(meta)}_"
         avg = p + "total_avg" in s

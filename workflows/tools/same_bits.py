@@ -6,11 +6,15 @@ each dataset that differs or is missing; exits 1 if any does, 2 on a file that c
     workflows/tools/same_bits.py A.h5 B.h5
 
 Provenance (revision, times, paths) lives in root attributes and is not compared: two builds or two machines
-that compute the same state pass."""
+that compute the same state pass. Each file is read through the pilebed package (python/), its seal and
+content digests checked."""
+import os
 import sys
 
-import h5py
 import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "python", "src"))
+import pilebed  # noqa: E402
 
 
 def same(a, b):
@@ -28,30 +32,21 @@ def main():
         print(__doc__, file=sys.stderr)
         return 2
     try:
-        fa, fb = h5py.File(sys.argv[1], "r"), h5py.File(sys.argv[2], "r")
-    except OSError as e:
+        da, db = (pilebed.open_checkpoint(p).datasets for p in sys.argv[1:3])
+    except pilebed.Error as e:
         print(f"same_bits: {e}", file=sys.stderr)
         return 2
     bad, n = [], 0
-
-    def walk(ga, gb, path):
-        nonlocal n
-        for k in ga:
-            p = f"{path}/{k}"
-            if k not in gb:
-                bad.append(f"missing in {sys.argv[2]}: {p}")
-                continue
-            if isinstance(ga[k], h5py.Dataset):
-                n += 1
-                if not same(ga[k][()], gb[k][()]):
-                    bad.append(f"differs: {p}")
-            else:
-                walk(ga[k], gb[k], p)
-        for k in gb:
-            if k not in ga:
-                bad.append(f"missing in {sys.argv[1]}: {path}/{k}")
-
-    walk(fa["pilebed"], fb["pilebed"], "/pilebed")
+    for p in sorted(da):
+        if p not in db:
+            bad.append(f"missing in {sys.argv[2]}: {p}")
+            continue
+        n += 1
+        if not same(da[p], db[p]):
+            bad.append(f"differs: {p}")
+    for p in sorted(db):
+        if p not in da:
+            bad.append(f"missing in {sys.argv[1]}: {p}")
     for line in bad:
         print(line)
     print(f"{n} datasets compared, {len(bad)} differ")

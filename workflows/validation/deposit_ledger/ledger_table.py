@@ -2,22 +2,25 @@
 """The ledger of bed files as CSV rows: python3 ledger_table.py LABEL=bed.h5 ...
 
 Reads /pilebed/ledger (the state terms' changes since the reference point, the books, the error) and
-/pilebed/params@dt of each file; LABEL names the books the file was written with."""
+/pilebed/params@dt of each file (through the pilebed package, python/); LABEL names the books the file was
+written with."""
 import csv
+import os
 import sys
 
-import h5py
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "python", "src"))
+import pilebed  # noqa: E402
 
 TERMS = ("e_pot", "e_kin", "e_strain")
 
 
 def row(label, path):
-    with h5py.File(path, "r") as h:
-        L = h["/pilebed/ledger"].attrs
-        dt = float(h["/pilebed/params"].attrs["dt"])
-        d = {t: float(L[t]) - float(L[t + "0"]) for t in TERMS}
-        return [label, path, f"{dt:.6g}"] + [f"{d[t]:.6g}" for t in TERMS] + [
-            f"{float(L[k]):.6g}" for k in ("d_visc", "d_fric", "w_bnd", "err_abs", "err_rel")]
+    ck = pilebed.open_checkpoint(path)
+    L = ck.attrs["/pilebed/ledger"]
+    dt = float(ck.attrs["/pilebed/params"]["dt"])
+    d = {t: float(L[t]) - float(L[t + "0"]) for t in TERMS}
+    return [label, path, f"{dt:.6g}"] + [f"{d[t]:.6g}" for t in TERMS] + [
+        f"{float(L[k]):.6g}" for k in ("d_visc", "d_fric", "w_bnd", "err_abs", "err_rel")]
 
 
 def main():
