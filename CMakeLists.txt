@@ -110,3 +110,11 @@ add_test(NAME Layers.AWrongWayIncludeIsRefused
   COMMAND ${CMAKE_COMMAND} -DPILEBED_ROOT=${CMAKE_SOURCE_DIR}/tests/fixtures/layers_wrong_way
           -P ${CMAKE_SOURCE_DIR}/cmake/check_layers.cmake)
 set_tests_properties(Layers.AWrongWayIncludeIsRefused PROPERTIES WILL_FAIL TRUE)
+# python/: the package's tests (pytest, Debian's python3-pytest): `unit` without the stages (the make rules
+# against the drivers' commands, the scene and case checks, the scripts reading through the package), `run` on a
+# user's case outside the repository made end to end by workflows/pipeline.mk with the stages built here.
+foreach(kind unit run)
+  add_test(NAME Python.${kind} COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider ${CMAKE_SOURCE_DIR}/python/tests/${kind})
+  set_tests_properties(Python.${kind} PROPERTIES TIMEOUT 900 ENVIRONMENT
+    "PILEBED_BINARY_DIR=${CMAKE_BINARY_DIR};PYTHONPATH=${CMAKE_SOURCE_DIR}/python/src;OMP_WAIT_POLICY=passive")
+endforeach()
