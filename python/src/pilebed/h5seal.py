@@ -144,7 +144,13 @@ def _describe_type(t: Any) -> str:
 
 def _type_and_shape(t: Any, shape: tuple) -> bytes:
     import h5py
-    out = _describe_type(t).encode() + _u64(t.get_order() + 8)
+    # H5Tget_order, which h5py's string types do not offer: a fixed-length string's is H5T_ORDER_NONE, a
+    # variable-length one's that of its characters as HDF5 stores them (little-endian, as the files are).
+    if hasattr(t, "get_order"):
+        order = t.get_order()
+    else:
+        order = h5py.h5t.ORDER_LE if t.is_variable_str() else h5py.h5t.ORDER_NONE
+    out = _describe_type(t).encode() + _u64(order + 8)
     if t.get_class() == h5py.h5t.STRING:
         out += _u64(int(bool(t.is_variable_str()))) + _u64(t.get_strpad() + 8) + _u64(t.get_cset() + 8)
     out += _u64(len(shape))
