@@ -35,7 +35,7 @@ def _default_query() -> Optional[str]:
 class Index:
     """An open index. Each method is one query; nothing is cached, so a running pipeline's new rows show."""
 
-    def __init__(self, path: str, query: Optional[str] = None) -> None:
+    def __init__(self, path: str, query: Optional[str] = None, min_version: int = SCHEMA_VERSION) -> None:
         self.path = path
         self.query_program = query
         if not os.path.isfile(path):
@@ -50,10 +50,11 @@ class Index:
         except sqlite3.DatabaseError:
             raise SchemaError(path, "schema_version", "a pilebed run index (its schema_version table)",
                               "an SQLite file without one") from None
-        if version != SCHEMA_VERSION:
+        if not (min_version <= (version or 0) <= SCHEMA_VERSION):
             how = ("bring it to this build's schema with `pilebed-merge --index FILE`" if (version or 0) < SCHEMA_VERSION
                    else "written by a newer pilebed: use that version's package")
-            raise SchemaError(path, "schema_version", str(SCHEMA_VERSION), f"{version} ({how})")
+            raise SchemaError(path, "schema_version", str(SCHEMA_VERSION) if min_version == SCHEMA_VERSION
+                              else f"{min_version} to {SCHEMA_VERSION}", f"{version} ({how})")
         self.schema_version = int(version)
 
     def close(self) -> None:
@@ -228,10 +229,12 @@ class Index:
         return self.query("costs")
 
 
-def open_index(path: "os.PathLike[str] | str", query: Optional[str] = None) -> Index:
+def open_index(path: "os.PathLike[str] | str", query: Optional[str] = None, min_version: int = SCHEMA_VERSION) -> Index:
     """Open a run index read-only; NotFound or SchemaError naming the file. `query`: the pilebed-query program
-    for what the index computes in C++ (default: $PILEBED_QUERY, or build/pilebed-query of this checkout)."""
-    return Index(os.fspath(path), query)
+    for what the index computes in C++ (default: $PILEBED_QUERY, or build/pilebed-query of this checkout).
+    `min_version`: an older schema this caller reads knowingly (a record's index kept as it was made); the
+    methods then see that version's tables and views."""
+    return Index(os.fspath(path), query, min_version)
 
 
 def lineage(index: "Index | os.PathLike[str] | str", run_id: int) -> Any:

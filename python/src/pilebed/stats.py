@@ -40,3 +40,14 @@ def summarize(values: Iterable[Optional[float]]) -> Summary:
     sd = statistics.stdev(v)
     h = t975(n - 1) * sd / math.sqrt(n)
     return Summary(n, m, sd, m - h, m + h)
+
+
+def mean_sd(values: Iterable[Optional[float]], sd_of_one: float = float("nan")) -> "tuple[float, float]":
+    """(mean, sample standard deviation) of the finite values by plain sums, in the order given (the arithmetic
+    the validation records were made with: their tables keep their digits); (nan, nan) without values, and
+    `sd_of_one` as the spread of a single value."""
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    if not v:
+        return float("nan"), float("nan")
+    m = sum(v) / len(v)
+    return m, (math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else sd_of_one)
