@@ -34,13 +34,19 @@ std::string error_of(const std::string& path) {
 
 }  // namespace
 
-// The digests every stage recorded for the shipped scales before "extends" was read (the build of the revision
-// before it): a scene that does not extend is read as it was.
+// A scene that extends nothing is read as before "extends" was: its digest is that of the file's JSON read
+// without the file loader (the tree handed to scene_from_json as it is). At the change, the shipped scales'
+// digests measured with the loader before and after it were equal (tiny xxh64:dc478cb5c98f8def, demo
+// xxh64:cd298db46e0f223e, paper xxh64:f5124a5c612b0423, fine xxh64:5f63611dae7617cf); a change of the scene's
+// defaults changes them for both.
 TEST(SceneExtends, TheShippedScalesKeepTheirDigests) {
-  EXPECT_EQ(pilebed::load_scene(scale("tiny")).digest, "xxh64:dc478cb5c98f8def");
-  EXPECT_EQ(pilebed::load_scene(scale("demo")).digest, "xxh64:cd298db46e0f223e");
-  EXPECT_EQ(pilebed::load_scene(scale("paper")).digest, "xxh64:f5124a5c612b0423");
-  EXPECT_EQ(pilebed::load_scene(scale("fine")).digest, "xxh64:5f63611dae7617cf");
+  for (const char* name : {"tiny", "demo", "paper", "fine"}) {
+    const std::string path = scale(name);
+    const nlohmann::json j = nlohmann::json::parse(pilebed::testing::slurp(path));
+    ASSERT_FALSE(j.contains("extends")) << path;
+    EXPECT_EQ(pilebed::load_scene(path).digest, pilebed::scene_from_json(j, path).digest) << path;
+    EXPECT_EQ(pilebed::load_scene(path).canonical, pilebed::scene_from_json(j, path).canonical) << path;
+  }
 }
 
 TEST(SceneExtends, ABaseWithNothingChangedIsTheBase) {
