@@ -44,10 +44,12 @@ build: deps $(BUILD)/CMakeCache.txt python
 	cmake --build $(BUILD) -j $(JOBS)
 
 # The Python package (python/, `import pilebed`) for notebooks and scripts: a path file in the user's site
-# folder pointing at python/src, what an editable install writes, written without pip (Debian's pip refuses
-# to install outside a virtual environment, PEP 668, and an editable build wants python3-wheel and network
-# access). The project's own scripts and tests do not depend on it: they put python/src first on their path.
-# With a virtual environment or --break-system-packages: pip install --no-deps --no-build-isolation -e python/
+# folder pointing at python/src, what an editable install writes, written without pip: Debian's pip refuses
+# to install outside a virtual environment (PEP 668), and --break-system-packages would write into the system's
+# folders as root; this needs no root, no network, and is undone by deleting the file. The project's own
+# scripts and tests do not depend on it: they put python/src first on their path. In a virtual environment
+# (python3 -m venv --system-site-packages, for Debian's numpy, h5py, pandas):
+#   pip install --no-deps --no-build-isolation -e python/
 PY_SITE = $(shell /usr/bin/python3 -c 'import site; print(site.getusersitepackages() if site.ENABLE_USER_SITE else "")' 2>/dev/null)
 python:
 	@if [ -z "$(PY_SITE)" ]; then echo "python: user site packages disabled; use PYTHONPATH=$(CURDIR)/python/src"; \
