@@ -54,6 +54,8 @@ SEED    ?=
 OUTLINES ?= sand
 R       := $(RUNS)/$(SCALE)$(if $(SEED),/seed$(SEED))
 override SCENE := $(if $(SCENE),$(SCENE),workflows/scales/$(SCALE).json)
+# A scene's "extends": "<scale>" names a scale of this checkout, for the check below and for the stages alike.
+export PILEBED_SCALES ?= $(CURDIR)/workflows/scales
 INDEX   ?= $(R)/index.sqlite
 B       := $(BUILD)
 
