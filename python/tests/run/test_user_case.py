@@ -28,8 +28,12 @@ def test_the_scene_and_the_cases_reached_the_stages(user_run):
         assert p["chamber.width"] == 8.0  # tiny's, inherited
     ck = pilebed.open_checkpoint(bed / "three_open" / "loaded.h5")
     assert ck.meta["piles"]["diameter"] == 0.6 and ck.meta["piles"]["gap"] == 0.3
-    x = sorted(ck.piles["x"])
+    main = ck.piles["role"] != "joint"
+    x = sorted(ck.piles["x"][main])
     assert len(x) == 3 and np.allclose(np.diff(x), 0.6 + 0.3), x  # centre to centre: D + gap
+    assert np.all(ck.piles["diameter"][main] == 0.6)
+    joints = sorted(ck.piles["x"][~main])  # a joint pipe in the middle of each gap
+    assert np.allclose(joints, [(x[0] + x[1]) / 2, (x[1] + x[2]) / 2]), joints
     assert (bed / "report.md").exists()
     report = (bed / "report.md").read_text()
     assert "| | single, open | three, open |" in report
@@ -52,7 +56,7 @@ def test_the_index_tables_are_the_stages_records(user_run):
     assert t2.loc["three_open", "R_t_ratio"] == t2.loc["three_open", "R_t"] / t2.loc["single_open", "R_t"]
     g = ix.group_ratios().iloc[0]
     assert g["three_open_R_p_plus_R_s_ratio"] == t2.loc["three_open", "R_t_ratio"]
-    assert np.isnan(g["three_closed_R_t_ratio"])  # no closed case in this user's table
+    assert g["three_closed_R_t_ratio"] is None  # no closed case in this user's table
 
 
 def test_lineage_and_provenance(user_run):
