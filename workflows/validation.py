@@ -19,17 +19,19 @@ deposition comes from the bed's own index.
 """
 import argparse
 import csv
+import io
 import math
 import os
+import re
 import shutil
 import sqlite3
 import sys
 import tempfile
 
 import h5py
-from scipy.stats import t as student_t
 
 import json_read
+import verdict
 
 CASES = ["single_open", "three_open", "three_closed"]
 STUDY = {"single_open": (28412, 25504, 2870), "three_open": (23054, 21360, 1503), "three_closed": (19185, 15400, 3785)}
@@ -115,7 +117,8 @@ def bed_record(folder, variant=None):
         lm = {x["name"]: x["value"] for x in q(db, "SELECT name, value FROM metrics WHERE run_id = ?", (r["load_run_id"],))}
         rec["cases"][c] = {"R_t": r["R_t"], "R_p": r["R_p"], "R_s": r["R_s"], "ratio": r["R_t_ratio"],
                            "R_p_over_R_t": r["R_p"] / r["R_t"] if r["R_t"] else float("nan"),
-                           "ring_share": lm.get("ring_share"), "D_over_d50": lm.get("D_over_d50")}
+                           "ring_share": lm.get("ring_share"), "D_over_d50": lm.get("D_over_d50"),
+                           "R_p_inside": lm.get("R_p_inside"), "R_p_cap": lm.get("R_p_cap")}
     # Wall time and steps of every stage, and where the engine's time went and the peak resident memory, from
     # the metrics stages record since they account their phases (older runs: blank).
     wall_sql = """SELECT COALESCE(c.name, '(shared)') AS case_name, r.stage, r.wall_time_s, r.steps,
@@ -141,38 +144,95 @@ def bed_record(folder, variant=None):
     return rec
 
 
+def rows_record(path, revision, wall_model):
+    """The bed records of an earlier record's beds.csv (and its costs.csv where present): the verdicts and
+    tables of a record whose runs are gone are computed again from its own per-bed rows."""
+    recs = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            r = recs.setdefault(row["bed"], {"folder": row["bed"], "cases": {}, "cost": {},
+                                             "revision": row.get("revision") or revision,
+                                             "wall_model": row.get("wall_model") or wall_model})
+            num = lambda k: float(row[k]) if row.get(k) not in (None, "") else None
+            r["cases"][row["case"]] = {k: num(k) for k in ("R_t", "R_p", "R_s", "R_p_over_R_t", "ratio", "ring_share",
+                                                           "D_over_d50", "R_p_inside", "R_p_cap")}
+    costs = os.path.join(os.path.dirname(path), "costs.csv")
+    if os.path.exists(costs):
+        with open(costs, newline="") as f:
+            for row in csv.DictReader(f):
+                if row["bed"] in recs:
+                    recs[row["bed"]]["cost"][row["stage"]] = {
+                        "wall_time_s": float(row["wall_time_s"]) if row["wall_time_s"] else None,
+                        "steps": int(row["steps"]) if row["steps"] else None}
+    for r in recs.values():
+        if any(c not in r["cases"] for c in CASES):
+            raise SystemExit(f"validation.py: {path}: bed {r['folder']}: expected rows for {', '.join(CASES)}")
+        if not r["revision"] or not r["wall_model"]:
+            raise SystemExit(f"validation.py: {path}: columns revision and wall_model: expected them, or "
+                             "--revision and --wall-model")
+    return list(recs.values())
+
+
+def trend_lines(recs):
+    """The study's trends judged by workflows/verdict.py's rule, as table lines and as trends.csv rows."""
+    rows = verdict.trends([r["cases"] for r in recs])
+    L = ["| trend | study | pilebed: mean [95% CI] (± half-width) | verdict |", "|---|---|---|---|"]
+    for t in rows:
+        L.append(f"| {t['what']} | {t['study']} | {t['cell']} | {t['verdict']} |")
+    return rows, L
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--beds", nargs="+", required=True)
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--beds", nargs="+")
+    src.add_argument("--rows", help="an earlier record's beds.csv: its tables and verdicts computed again")
     ap.add_argument("--out", required=True)
     ap.add_argument("--scale", default="paper")
     ap.add_argument("--variant", default=None, help="the cases workflows/sensitivity.py ran as this variant")
+    ap.add_argument("--revision", default="", help="with --rows: the program revision where beds.csv lacks it")
+    ap.add_argument("--wall-model", default="", help="with --rows: the wall model where beds.csv lacks it")
     a = ap.parse_args()
     recs, incomplete = [], []
-    for b in a.beds:
-        r = bed_record(b, a.variant)
-        (recs if r else incomplete).append(r if r else b)
+    if a.rows:
+        recs = rows_record(a.rows, a.revision, a.wall_model)
+    else:
+        for b in a.beds:
+            r = bed_record(b, a.variant)
+            (recs if r else incomplete).append(r if r else b)
     if not recs:
         sys.exit("validation.py: no bed folder holds all three cases: " + ", ".join(a.beds))
     os.makedirs(a.out, exist_ok=True)
-    with open(os.path.join(a.out, "table2.csv"), "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["case", "beds", "R_t", "R_t_sd", "R_p", "R_p_sd", "R_s", "R_s_sd", "R_p_over_R_t", "R_p_over_R_t_sd",
-                    "ratio", "ratio_sd"])
+    rows = [["case", "beds", "R_t", "R_t_sd", "R_p", "R_p_sd", "R_s", "R_s_sd", "R_p_over_R_t", "R_p_over_R_t_sd",
+             "ratio", "ratio_sd"]]
+    for c in CASES:
+        row = [c, len(recs)]
+        for k in ("R_t", "R_p", "R_s", "R_p_over_R_t", "ratio"):
+            m, s = ms([r["cases"][c][k] for r in recs])
+            row += [f"{m:.6g}", f"{s:.6g}" if math.isfinite(s) else ""]
+        rows.append(row)
+    write_csv(os.path.join(a.out, "table2.csv"), rows)
+    bed_keys = ("R_t", "R_p", "R_s", "R_p_over_R_t", "ratio", "ring_share", "D_over_d50", "R_p_inside", "R_p_cap")
+    rows = [["bed", "case", *bed_keys, "revision", "wall_model"]]
+    for r in recs:
         for c in CASES:
-            row = [c, len(recs)]
-            for k in ("R_t", "R_p", "R_s", "R_p_over_R_t", "ratio"):
-                m, s = ms([r["cases"][c][k] for r in recs])
-                row += [f"{m:.6g}", f"{s:.6g}" if math.isfinite(s) else ""]
-            w.writerow(row)
-    with open(os.path.join(a.out, "beds.csv"), "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["bed", "case", "R_t", "R_p", "R_s", "R_p_over_R_t", "ratio", "ring_share", "D_over_d50"])
-        for r in recs:
-            for c in CASES:
-                x = r["cases"][c]
-                w.writerow([r["folder"], c] + [f"{x[k]:.6g}" if x[k] is not None else "" for k in
-                                               ("R_t", "R_p", "R_s", "R_p_over_R_t", "ratio", "ring_share", "D_over_d50")])
+            x = r["cases"][c]
+            rows.append([r["folder"], c] + [f"{x[k]:.6g}" if x.get(k) is not None else "" for k in bed_keys]
+                        + [r["revision"], r["wall_model"]])
+    write_csv(os.path.join(a.out, "beds.csv"), rows)
+    rows = [["bed", "stage", "wall_time_s", "steps"]]
+    for r in recs:
+        for k, c in r["cost"].items():
+            rows.append([r["folder"], k, "" if c.get("wall_time_s") is None else f"{c['wall_time_s']:.6g}",
+                         "" if c.get("steps") is None else c["steps"]])
+    if len(rows) > 1:
+        write_csv(os.path.join(a.out, "costs.csv"), rows)
+    judged, tl = trend_lines(recs)
+    rows = [["trend", "what", "study", "kind", "beds", "mean", "lo", "hi", "half_width", "verdict"]]
+    for t in judged:
+        rows.append([t["key"], t["what"], t["study"], t["kind"], t["n"]] +
+                    [f"{t[k]:.6g}" for k in ("mean", "lo", "hi", "half")] + [t["verdict"]])
+    write_csv(os.path.join(a.out, "trends.csv"), rows)
 
     n = len(recs)
     L = [f"# Validation record — scale `{a.scale}`, {n} bed{'s' if n != 1 else ''}\n",
@@ -190,48 +250,27 @@ def main():
     L.append("| R_t ratio, pilebed | " + " | ".join(pm([r["cases"][c]["ratio"] for r in recs]) for c in CASES) + " |")
     L.append("| R_p/R_t, pilebed | " + " | ".join(pm([r["cases"][c]["R_p_over_R_t"] for r in recs]) for c in CASES) + " |")
     L.append("| ring share beneath the tip | " + " | ".join(pm([r["cases"][c]["ring_share"] for r in recs]) for c in CASES) + " |")
+    if all(r["cases"][c].get("R_p_inside") is not None for r in recs for c in CASES):
+        L.append("| R_p_inside (plug on the tip's inner ledge, in R_p) | "
+                 + " | ".join(pm([r["cases"][c]["R_p_inside"] for r in recs], 0, 1e-3) for c in CASES) + " |")
+        L.append("| R_p_cap (below the tip's lowest point) | "
+                 + " | ".join(pm([r["cases"][c]["R_p_cap"] for r in recs], 0, 1e-3) for c in CASES) + " |")
     L.append("")
-    sp = ms([r["cases"]["single_open"]["R_p_over_R_t"] for r in recs])[0]
-    ro = ms([r["cases"]["three_open"]["ratio"] for r in recs])[0]
-    rc = ms([r["cases"]["three_closed"]["ratio"] for r in recs])[0]
-    so = ms([r["cases"]["three_open"]["R_s"] for r in recs])[0]
-    sc = ms([r["cases"]["three_closed"]["R_s"] for r in recs])[0]
-    def ci(v, scale=1.0, d=2):
-        """95% confidence interval of the mean, Student's t with n − 1 degrees of freedom."""
-        v = [x for x in v if x is not None and math.isfinite(x)]
-        if len(v) < 2:
-            return "–"
-        m, sd = ms(v)
-        h = student_t.ppf(0.975, len(v) - 1) * sd / math.sqrt(len(v))
-        return f"[{scale * (m - h):,.{d}f}, {scale * (m + h):,.{d}f}]"
-
-    def paired(a_case, b_case, key):
-        return [r["cases"][a_case][key] - r["cases"][b_case][key] for r in recs]
-
     L += ["## The study's trends\n",
-          f"Reproduced: judged on the mean over the {n} bed{'s' if n != 1 else ''}. 95% CI: the confidence interval of "
-          "the mean (Student's t over the beds); for a comparison, of the difference paired within each bed — "
-          "where it contains zero the beds cannot tell the two apart.\n",
-          "| trend | study | pilebed (mean) | 95% CI | reproduced |", "|---|---|---|---|---|",
-          f"| R_p/R_t of the single open pile in 0.80–0.95 | 0.85–0.90 | {sp:.2f} | "
-          f"{ci([r['cases']['single_open']['R_p_over_R_t'] for r in recs])} | {'yes' if 0.80 <= sp <= 0.95 else 'no'} |",
-          f"| open group ratio ≈ 0.8 (0.7–0.9) | 0.81 | {ro:.2f} | {ci([r['cases']['three_open']['ratio'] for r in recs])} | "
-          f"{'yes' if 0.7 <= ro <= 0.9 else 'no'} |",
-          f"| closed group ratio below open (open − closed > 0) | 0.81 − 0.68 = 0.13 | {ro - rc:+.2f} | "
-          f"{ci(paired('three_open', 'three_closed', 'ratio'))} | {'yes' if rc < ro else 'no'} |",
-          f"| R_s of the closed centre pile above the open one (closed − open, kN/m) | 3,785 − 1,503 = 2,282 | "
-          f"{1e-3 * (sc - so):+,.0f} | {ci(paired('three_closed', 'three_open', 'R_s'), 1e-3, 0)} | {'yes' if sc > so else 'no'} |", ""]
+          f"Judged by one rule (`workflows/verdict.py`, over the {n} bed{'s' if n != 1 else ''}): {verdict.RULE}. "
+          "Differences are paired within each bed. The same verdicts are in `trends.csv`.\n"] + tl + [""]
     stages = list(dict.fromkeys(k for r in recs for k in r["cost"]))
-    L += ["## Wall time per stage (s; steps in brackets; a 2-core machine shared with other work)\n",
-          "| case / stage | " + " | ".join(f"bed {i + 1}" for i in range(n)) + " |", "|---|" + "---|" * n]
-    for k in stages:
-        cells = []
-        for r in recs:
-            c = r["cost"].get(k, {})
-            ws, st = c.get("wall_time_s"), c.get("steps")
-            cells.append("–" if ws is None else f"{ws:,.0f}" + (f" ({st:,})" if st is not None else ""))
-        L.append(f"| {k} | " + " | ".join(cells) + " |")
-    L.append("")
+    if stages:
+        L += ["## Wall time per stage (s; steps in brackets; a 2-core machine shared with other work)\n",
+              "| case / stage | " + " | ".join(f"bed {i + 1}" for i in range(n)) + " |", "|---|" + "---|" * n]
+        for k in stages:
+            cells = []
+            for r in recs:
+                c = r["cost"].get(k, {})
+                ws, st = c.get("wall_time_s"), c.get("steps")
+                cells.append("–" if ws is None else f"{ws:,.0f}" + (f" ({st:,})" if st is not None else ""))
+            L.append(f"| {k} | " + " | ".join(cells) + " |")
+        L.append("")
     costed = [(k, recs[0]["cost"][k]) for k in stages if recs[0]["cost"].get(k, {}).get("rss") is not None]
     if costed:
         L += ["Where the first bed's time went (the engine's phases, share of the stage's wall time) and the peak "
@@ -244,7 +283,18 @@ def main():
         L.append("")
     fd = os.path.join(a.out, "figures")
     fig_src = os.path.join(recs[0]["folder"], "figures")
-    if a.variant:
+    if a.rows:
+        # The record's figures stay as they are (their runs are gone), under the titles its README gave them.
+        readme = os.path.join(a.out, "README.md")
+        titled = re.findall(r"!\[(.*?)\]\(figures/(.*?\.png)\)", open(readme).read()) if os.path.exists(readme) else []
+        names = [n for _, n in titled if os.path.exists(os.path.join(fd, n))]
+        names += sorted(n for n in (os.listdir(fd) if os.path.isdir(fd) else []) if n.endswith(".png") and n not in names)
+        title = {n: t for t, n in titled}
+        if names:
+            L.append("## Figures (first bed" + (f", variant `{a.variant}`" if a.variant else "") + ")\n")
+            for name in names:
+                L.append(f"![{title.get(name, name)}](figures/{name})\n")
+    elif a.variant:
         made = variant_figures(recs[0]["folder"], a.variant, fd)
         L.append(f"## Figures (first bed, variant `{a.variant}`)\n")
         for title, png in made:
@@ -258,13 +308,30 @@ def main():
                 shutil.copy2(os.path.join(fig_src, name), os.path.join(fd, name))
                 L.append(f"![{name}](figures/{name})\n")
     rep = os.path.join(recs[0]["folder"], "report.md")
-    if os.path.exists(rep) and not a.variant:
-        shutil.copy2(rep, os.path.join(a.out, "report_bed1.md"))
+    if (os.path.exists(rep) and not a.variant) or (a.rows and os.path.exists(os.path.join(a.out, "report_bed1.md"))):
+        if not a.rows:
+            shutil.copy2(rep, os.path.join(a.out, "report_bed1.md"))
         L.append("The first bed's full report: [report_bed1.md](report_bed1.md) (its figure links point at the run folder; "
                  "the same figures are in `figures/` here).\n")
-    with open(os.path.join(a.out, "README.md"), "w") as f:
-        f.write("\n".join(L) + "\n")
+    notes = os.path.join(a.out, "NOTES.md")
+    if os.path.exists(notes):
+        L.append("What the numbers mean, measured: [NOTES.md](NOTES.md).\n")
+    write_text(os.path.join(a.out, "README.md"), "\n".join(L) + "\n")
     print("\n".join(L))
+
+
+def write_csv(path, rows):
+    """Written whole under a temporary name, then renamed: a reader never sees half a table."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    write_text(path, buf.getvalue())
+
+
+def write_text(path, text):
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 if __name__ == "__main__":
