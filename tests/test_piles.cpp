@@ -1124,6 +1124,108 @@ TEST(PileCapsuleTip, DiscPressedOnTheTipElementCarriesItsWeight) {
   EXPECT_EQ(f.r_fo, 0.0);
 }
 
+// ---- the band's drawings: a tip flush with the plate's inner face, joints to the study's count -------
+
+// pile.tip_align = "inner_face": the tip elements move outward until their inner edge is the plate's inner
+// face (D/2 − t from the axis), so the plug has no ledge to rest on; the capsule's end cap stays inside the
+// element (its inner side flush with it), and a laid-out state reads back with the shift.
+TEST(PileBand, TipFlushWithThePlatesInnerFace) {
+  PileSpec s = capsule_tip_pile(0.03, 0.02, 1);
+  s.tip_align = "inner_face";
+  ElementPipe o = element_pipe(three_materials(), s);
+  const World& w = o.w;
+  const Pipe& p = o.L.pipes[0];
+  // D = 0.4, t = 0.02: the inner face 0.18 m from the axis, the element's centre 0.18 + 0.03 = 0.21 m.
+  EXPECT_NEAR(p.tip_shift, 0.03 - 0.01, 1e-15);
+  for (int side = 0; side < 2; ++side) {
+    const int e = w.elem_slot[side == 0 ? p.elem_left : p.elem_right];
+    EXPECT_NEAR(std::fabs(w.el_offset_x[e]), 0.21, 1e-15);
+    EXPECT_NEAR(std::fabs(w.el_offset_x[e]) - w.el[e].r, 0.5 * 0.4 - 0.02, 1e-15);  // flush: no inner ledge
+    const Segment& sg = w.segs[side == 0 ? p.seg_left : p.seg_right];
+    EXPECT_NEAR(std::fabs(sg.end_ax) - sg.half_t, 0.18, 1e-15);                       // the plate's inner face
+    EXPECT_LE(std::fabs(std::fabs(w.el_offset_x[e]) - std::fabs(sg.end_ax)) + sg.half_t, w.el[e].r + 1e-15);
+  }
+  EXPECT_NEAR(p.inner_half_width(), 0.18, 1e-15);
+  const PileLayout back = layout_from_json(layout_to_json(o.L), w, "test");
+  EXPECT_EQ(back.pipes[0].tip_shift, p.tip_shift);
+  // A centred tip writes no shift: the layouts of every other drawing keep their bytes.
+  ElementPipe c = element_pipe(three_materials(), capsule_tip_pile(0.03, 0.02, 1));
+  EXPECT_FALSE(layout_to_json(c.L)["pipes"][0].contains("tip_shift"));
+  // Only a tip wider than its plate can be flush with it; a word other than the two is refused.
+  try {
+    default_scene({"pile.tip_align=inner_face"});
+    FAIL() << "tip_align inner_face with element walls was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "pile.tip_align");
+  }
+  EXPECT_THROW(default_scene({"pile.wall_model=capsule_tip", "pile.tip_align=outer"}), InputError);
+}
+
+// A disc resting on the flush tip element from below carries its weight on the tip, as a centred one does.
+TEST(PileBand, DiscUnderTheFlushTipCarriesItsWeight) {
+  const Threads one(1);
+  World w0 = three_materials();
+  w0.params.gy = +9.81;
+  PileSpec s = capsule_tip_pile(0.03, 0.02, 1);
+  s.tip_align = "inner_face";
+  ElementPipe o = element_pipe(std::move(w0), s);
+  const double rd = 0.03;
+  const int d = add_disc(o.w, o.axis + 0.21, o.tip - rd - 1e-4, rd);
+  advance(o.w, 4000);
+  const double m = o.w.bm[o.w.body_slot[d]];
+  const PileForces f = measure(o.w, o.L, 0);
+  EXPECT_NEAR(f.r_p, m * 9.81, 1e-9 * m * 9.81);
+  EXPECT_NEAR(f.r_p_right, m * 9.81, 1e-9 * m * 9.81);
+  EXPECT_EQ(f.r_fi + f.r_fo, 0.0);
+}
+
+// Joints drawn to the study's count: pile.joint_elements per joint wall spread over the joint's length
+// (the lowest bottom at the tip level, the highest top at the pipe top), and pile.joint_length a joint
+// that short with its tip at the row's. The main pipes keep their walls.
+TEST(PileBand, JointsToTheStudysCount) {
+  for (const auto& [n_el, len] : {std::pair{5, 0.0}, std::pair{0, 0.3}, std::pair{4, 0.5}}) {
+    World w = three_materials();
+    add_box(w, 6.0, 2.5);
+    PileSpec s = element_pile(0.03, 0.02, 1);
+    s.layout = "three";
+    s.gap = 0.12;
+    s.joint_diameter = 0.08;
+    s.joint_thickness = 0.01;
+    s.joint_elements = n_el;
+    s.joint_length = len;
+    PileLayout L = make_layout(s, measure_chamber(w), kPile);
+    add_piles(w, L, 1.0);
+    const double jl = len > 0 ? len : s.length, rj = s.joint_element_radius;
+    // By the count, else by the joint's own pitch (0.02 · 0.01 / 0.03) over its length.
+    const int want = n_el > 0 ? n_el : 1 + static_cast<int>(std::floor((jl - 2 * rj) / (0.02 / 3) + 1e-9));
+    for (const Pipe& p : L.pipes) {
+      if (!p.joint()) {
+        EXPECT_EQ(p.n_wall, 1 + static_cast<int>(std::floor((s.length - 2 * 0.03) / 0.02 + 1e-9)));
+        continue;
+      }
+      EXPECT_DOUBLE_EQ(p.length, jl);
+      ASSERT_EQ(p.n_wall, want);
+      const int lo = w.elem_slot[p.elem_left], hi = w.elem_slot[p.elem_left + p.n_wall - 1];
+      EXPECT_NEAR(w.el_offset_y[lo] - rj, 0.0, 1e-15);
+      if (n_el > 0) EXPECT_NEAR(w.el_offset_y[hi] + rj, jl, 1e-12);  // spread over the whole length
+      else EXPECT_LE(w.el_offset_y[hi] + rj, jl + 1e-12);
+      EXPECT_DOUBLE_EQ(tip_level(w, p), 1.0);
+    }
+  }
+  // The study's reading: 40 elements a joint wall over 12 m beside the main walls' 200 mm discs every 64 mm.
+  World w = three_materials();
+  add_box(w, 20.0, 14.0);
+  PileSpec s;
+  s.layout = "three";
+  s.joint_elements = 40;
+  PileLayout L = make_layout(s, measure_chamber(w), kPile);
+  add_piles(w, L, 5.0);
+  for (const Pipe& p : L.pipes) EXPECT_EQ(p.n_wall, p.joint() ? 40 : 1 + static_cast<int>(std::floor(11.8 / 0.064)));
+  EXPECT_THROW(default_scene({"pile.joint_elements=1"}), InputError);
+  EXPECT_THROW(default_scene({"pile.wall_model=capsule", "pile.joint_elements=40"}), InputError);
+  EXPECT_THROW(default_scene({"pile.joint_length=13"}), InputError);
+}
+
 // ---- driving speed against the overlap guard -------------------------------------------------------
 
 // A disc at rest struck head-on by the tip of a kinematic capsule wall moving at v (no gravity, no

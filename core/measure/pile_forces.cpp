@@ -184,7 +184,7 @@ void book_ring_core(const PileLayout& L, const std::vector<PipeGeo>& geo, const 
     const Pipe& p = L.pipes[i];
     const double ax = std::fabs(cx - geo[i].axis);
     const double inner = 0.5 * p.diameter - p.thickness - L.ring_margin;
-    if (ax > 0.5 * p.diameter + L.ring_margin) continue;
+    if (ax > 0.5 * p.diameter + p.tip_shift + L.ring_margin) continue;  // the tip's footprint inside the ring
     const double carried = (ea.y > eb.y ? f.fy : -f.fy) * ((hi - lo) / h);
     (ax < inner ? out[i].core : out[i].ring) += carried;
   }

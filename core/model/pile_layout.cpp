@@ -169,9 +169,10 @@ void add_row(PileLayout& L, const PileSpec& s, double xc, int n, const std::stri
     throw InputError(file, "pile.joint_thickness", "a positive number less than half pile.joint_diameter",
                      num(s.joint_thickness));
   L.joints = true;
+  // A joint pipe as long as the piles unless pile.joint_length says otherwise, its tip at the row's tip level.
+  const double jl = s.joint_length > 0 ? s.joint_length : s.length;
   for (int i = 0; i + 1 < n; ++i)
-    L.pipes.push_back(
-        Pipe{n + i, PipeRole::Joint, xc + (first + i + 0.5) * sp, s.joint_diameter, s.joint_thickness, s.length});
+    L.pipes.push_back(Pipe{n + i, PipeRole::Joint, xc + (first + i + 0.5) * sp, s.joint_diameter, s.joint_thickness, jl});
 }
 
 // The element wall models (pile.wall_model "elements" or "capsule_tip"): each pipe's walls as rows of
@@ -186,6 +187,15 @@ void draw_elements(PileLayout& L, const PileSpec& s, const std::string& file) {
     p.elem_pitch = p.joint() ? s.element_pitch * (s.joint_element_radius / s.element_radius) : s.element_pitch;
     p.tip_elements = s.tip_elements;
     const char* field = p.joint() ? "pile.joint_element_radius" : "pile.element_radius";
+    if (p.joint() && s.joint_elements >= 2) {
+      // pile.joint_elements per wall over the joint's length, the lowest bottom at the tip level and the
+      // highest top at the pipe top (a pitch above two radii leaves gaps: the study's element count).
+      p.elem_pitch = (p.length - 2 * p.elem_radius) / (s.joint_elements - 1);
+      if (!(p.elem_pitch > 0))
+        throw InputError(file, "pile.joint_elements", "a count whose elements fit the joint's length (" + num(p.length) + " m)",
+                         std::to_string(s.joint_elements));
+    }
+    if (p.capsule_shaft && s.tip_align == "inner_face") p.tip_shift = p.elem_radius - 0.5 * p.thickness;
     if (!(p.elem_radius > 0 && p.inner_half_width() > 0))
       throw InputError(file, field,
                        "a radius that leaves the pipe an inside: less than (diameter - thickness) / 2 = " +
@@ -256,7 +266,7 @@ double clear_tip_level(const World& w, const PileLayout& L) {
     const double r = w.el[k].r;
     any_top = std::max(any_top, y + r);
     for (const Pipe& p : L.pipes) {
-      const double off = p.wall_offset(), reach = r + p.wall_half_width();
+      const double off = p.wall_offset() + p.tip_shift, reach = r + p.wall_half_width();
       if (std::fabs(x - (p.x - off)) < reach || std::fabs(x - (p.x + off)) < reach) top = std::max(top, y + r);
     }
   }
@@ -280,7 +290,7 @@ void add_piles(World& w, PileLayout& L, double tip_y) {
       std::vector<int> mm(2 * static_cast<std::size_t>(n), L.material);
       for (int side = 0; side < 2; ++side)
         for (int i = 0; i < n; ++i) {
-          ox.push_back(side == 0 ? -off : off);
+          ox.push_back(side == 0 ? -(off + p.tip_shift) : off + p.tip_shift);
           oy.push_back(r + i * p.elem_pitch);
         }
       const int first = static_cast<int>(w.n_elements());
@@ -342,6 +352,9 @@ json layout_to_json(const PileLayout& L) {
                      {"elem_radius", p.elem_radius}, {"elem_pitch", p.elem_pitch}, {"tip_elements", p.tip_elements},
                      {"elem_left", p.elem_left}, {"elem_right", p.elem_right}, {"n_wall", p.n_wall},
                      {"capsule_shaft", p.capsule_shaft}});
+  // Written only where the drawing has it, so that layouts without it keep their bytes (and digests).
+  for (std::size_t i = 0; i < L.pipes.size(); ++i)
+    if (L.pipes[i].tip_shift != 0) pipes[i]["tip_shift"] = L.pipes[i].tip_shift;
   return json{{"kind", L.kind},
               {"diameter", L.diameter},
               {"wall_thickness", L.wall_thickness},
@@ -406,6 +419,7 @@ Pipe read_pipe(const JsonReader& r, const json& q, const std::string& at) {
       if (!q["capsule_shaft"].is_boolean()) throw InputError(file, where + at + "capsule_shaft", "true or false");
       p.capsule_shaft = q["capsule_shaft"].get<bool>();
     }
+    if (q.contains("tip_shift")) p.tip_shift = r.number(q, "tip_shift", at);
   }
   return p;
 }

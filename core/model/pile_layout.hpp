@@ -83,6 +83,9 @@ struct Pipe {
   double elem_pitch = 0;   // m (elements)
   int tip_elements = 1;    // lowest elements of each wall that are its tip (elements)
   bool capsule_shaft = false;  // with elements: only the tip elements, the shaft a capsule per wall
+  // With capsule_shaft: how far the tip elements' centres sit outward of the wall's centre line, m
+  // (pile.tip_align "inner_face": r − t/2, their inner edge flush with the plate's inner face; else 0).
+  double tip_shift = 0;
   // Filled by add_piles: stable ids of the body and of the left and right wall segments (capsule), or
   // of the tip element of each wall, whose n_wall elements have consecutive ids going up (elements;
   // with capsule_shaft both: n_wall = tip_elements elements and a capsule per wall).

@@ -162,6 +162,9 @@ const std::vector<Field<PileSpec>> kPile = {
     {"element_pitch", &PileSpec::element_pitch},
     {"tip_elements", &PileSpec::tip_elements},
     {"joint_element_radius", &PileSpec::joint_element_radius},
+    {"tip_align", &PileSpec::tip_align},
+    {"joint_length", &PileSpec::joint_length},
+    {"joint_elements", &PileSpec::joint_elements},
     {"ring_margin", &PileSpec::ring_margin},
     {"ring_window", &PileSpec::ring_window},
 };
@@ -278,6 +281,17 @@ void check_ranges(const std::string& file, const Scene& s) {
     if (s.pile.joint_diameter > s.pile.gap) throw InputError(file, "pile.joint_diameter", "at most pile.gap (the joint sits in the gap)");
   }
   if (s.cure.plug != "open" && s.cure.plug != "frozen") throw InputError(file, "cure.plug", "\"open\" or \"frozen\"", s.cure.plug);
+  if (s.pile.tip_align != "centre" && s.pile.tip_align != "inner_face")
+    throw InputError(file, "pile.tip_align", "\"centre\" or \"inner_face\"", s.pile.tip_align);
+  if (s.pile.tip_align == "inner_face" && s.pile.wall_model != "capsule_tip")
+    throw InputError(file, "pile.tip_align", "\"centre\" unless pile.wall_model is \"capsule_tip\" (a tip element wider "
+                     "than the plate it can be flush with)", s.pile.tip_align);
+  if (!(s.pile.joint_length >= 0 && s.pile.joint_length <= s.pile.length))
+    throw InputError(file, "pile.joint_length", "a length in [0, pile.length] m (0: pile.length)", std::to_string(s.pile.joint_length));
+  if (s.pile.joint_elements < 0 || s.pile.joint_elements == 1)
+    throw InputError(file, "pile.joint_elements", "0 (by the pitch) or an integer >= 2", std::to_string(s.pile.joint_elements));
+  if (s.pile.joint_elements > 0 && s.pile.wall_model != "elements")
+    throw InputError(file, "pile.joint_elements", "0 unless pile.wall_model is \"elements\"", std::to_string(s.pile.joint_elements));
   if (!(s.cure.plug_height >= 0)) throw InputError(file, "cure.plug_height", "a number >= 0 (0: the whole plug)");
   const BiaxialSpec& b = s.biaxial;
   if (b.layer != "bearing" && b.layer != "surface") throw InputError(file, "biaxial.layer", "\"bearing\" or \"surface\"", b.layer);

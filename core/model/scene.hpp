@@ -68,6 +68,15 @@ struct PileSpec {
   double element_pitch = 0.064;      // m, centre to centre along the wall
   int tip_elements = 1;              // lowest elements of each wall counted as its tip
   double joint_element_radius = 0.05;  // m; the joint's pitch is element_pitch scaled by the radius ratio
+  // Choices the study's text leaves open, measured as a band (workflows/band.tsv; results_schema/scene.md):
+  // tip_align "centre" puts the tip elements on the wall's centre line; "inner_face" (capsule_tip only)
+  // moves them outward until their inner edge is flush with the plate's inner face (no inner ledge).
+  // joint_length: a joint pipe that long, its tip at the row's tip level (0: pile.length); joint_elements:
+  // that many elements per joint wall spread over its length (0: as many as joint pitch allows; more than
+  // one, "elements" only; a pitch above two radii leaves gaps between them).
+  std::string tip_align = "centre";
+  double joint_length = 0;           // m
+  int joint_elements = 0;
   // The load sharing beneath each tip, measured on soil–soil contacts (not on the wall): in a window
   // ring_window deep below the tip, the "ring" is |x − axis| in [D/2 − t − ring_margin, D/2 + ring_margin]
   // (beneath the wall, either drawing's footprint inside it), the "core" the soil nearer the axis.
