@@ -93,10 +93,12 @@ def stats(v):
 
 
 # One row of sensitivity.csv, in its column order; every other column is a number.
-FIELDS = ["variant", "case", "seed", "R_p", "R_s", "R_t", "R_p_over_R_t", "R_p_cap_over_R_t", "R_p_over_R_ps",
+FIELDS = ["variant", "case", "seed", "R_p", "R_s", "R_t", "R_p_inside", "R_p_cap", "R_p_over_R_t", "R_p_cap_over_R_t", "R_p_over_R_ps",
           "group_ratio", "ring_share", "ifr_last_D", "plug_mode", "plr", "D_over_d50", "sigma_v", "N_q", "wall_s",
           "overrides"]
 TEXT_FIELDS = {"variant", "case", "plug_mode", "overrides"}
+# The columns of tables written before R_p_inside and R_p_cap were kept (read with those two unknown).
+OLD_FIELDS = [f for f in FIELDS if f not in ("R_p_inside", "R_p_cap")]
 
 
 def earlier_rows(path, variants, cases):
@@ -110,7 +112,7 @@ def earlier_rows(path, variants, cases):
         raise ValueError(f"{path}: cannot be read ({e.strerror})")
     with f:
         r = csv.DictReader(f)
-        if r.fieldnames != FIELDS:
+        if r.fieldnames not in (FIELDS, OLD_FIELDS):
             raise ValueError(f"{path}: header: expected the columns {','.join(FIELDS)}")
         out, other = [], 0
         for n, row in enumerate(r, start=2):
@@ -127,6 +129,9 @@ def earlier_rows(path, variants, cases):
                 raise ValueError(f"{where}: seed: expected an integer, got '{row['seed']}'")
             for k in FIELDS:
                 if k in TEXT_FIELDS or k == "seed":
+                    continue
+                if k not in row:
+                    row[k] = float("nan")
                     continue
                 try:
                     row[k] = float(row[k])
@@ -307,6 +312,7 @@ def main():
                                  or (case == "single_open" and key in ("cure", "load")))
                 rows.append({
                     "variant": name, "case": case, "seed": seed, "R_p": pile["R_p"], "R_s": pile["R_s"], "R_t": pile["R_t"],
+                    "R_p_inside": pile["R_p_inside"], "R_p_cap": pile["R_p_cap"],
                     "R_p_over_R_t": pile["R_p"] / pile["R_t"] if pile["R_t"] else float("nan"),
                     "R_p_cap_over_R_t": pile["R_p_cap"] / pile["R_t"] if pile["R_t"] else float("nan"),
                     "R_p_over_R_ps": pile["R_p"] / R_ps if R_ps else float("nan"),
