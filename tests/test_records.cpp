@@ -1,0 +1,98 @@
+// The records' verdicts and the numbers the READMEs quote from them: the rule of workflows/verdict.py
+// against hand-computed intervals, and workflows/tools/record_numbers.py against the record's CSV files,
+// on the real READMEs and on copies with one number or one verdict changed.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+namespace fs = std::filesystem;
+
+namespace {
+
+bool have_python() { return fs::exists("/usr/bin/python3"); }
+
+int run(const std::string& cmd) {
+  const int st = std::system(cmd.c_str());
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream f(p);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// A copy of a README with the first occurrence of `from` replaced by `to`.
+fs::path edited(const fs::path& src, const std::string& from, const std::string& to, const std::string& name) {
+  std::string s = slurp(src);
+  const auto at = s.find(from);
+  EXPECT_NE(at, std::string::npos) << from << " not in " << src;
+  if (at != std::string::npos) s.replace(at, from.size(), to);
+  const fs::path out = fs::temp_directory_path() / ("pilebed_records_" + std::to_string(::getpid()) + "_" + name);
+  std::ofstream(out) << s;
+  return out;
+}
+
+const std::string kCheck = "/usr/bin/python3 '" PILEBED_SOURCE_DIR "/workflows/tools/record_numbers.py' ";
+
+}  // namespace
+
+// Over {1, 2, 3}: mean 2, s = 1, t(0.975, 2) = 4.302652729911275, half-width 4.3027 / √3 = 2.4841.
+TEST(Verdict, TheRuleOnHandComputedIntervals) {
+  if (!have_python()) GTEST_SKIP() << "no /usr/bin/python3";
+  const std::string py = R"(
+import math, sys
+sys.path.insert(0, ')" PILEBED_SOURCE_DIR R"(/workflows')
+import verdict as v
+iv, w = v.value([1, 2, 3], 4.4)
+assert abs(iv.half - 4.302652729911275 / math.sqrt(3)) < 1e-12, iv
+assert w == 'consistent', w
+assert v.value([1, 2, 3], 4.5)[1] == 'contradicted'
+assert v.value([1, 2, 3], (4.45, 9.0))[1] == 'consistent'     # a range meeting the interval
+assert v.value([1, 2, 3], (4.49, 9.0))[1] == 'contradicted'   # disjoint from it
+assert v.difference([1, 2, 3], +1)[1] == 'undecided'          # [-0.484, 4.484]
+assert v.difference([2, 3, 4], +1)[1] == 'reproduced'         # [0.516, 5.484]
+assert v.difference([2, 3, 4], -1)[1] == 'contradicted'
+assert v.difference([-2, -3, -4], -1)[1] == 'reproduced'
+assert v.value([0.81], 0.81)[1] == 'undecided'                # one bed: no interval
+beds = [{'single_open': {'R_p': 9, 'R_s': 1, 'ratio': 1}, 'three_open': {'R_p': 7, 'R_s': 1, 'ratio': r},
+         'three_closed': {'R_p': 5, 'R_s': 2, 'ratio': r - 0.2}} for r in (0.78, 0.80, 0.82)]
+t = {x['key']: x for x in v.trends(beds)}
+assert t['tip_share']['verdict'] == 'consistent', t['tip_share']       # 0.9 on every bed meets 0.85-0.90
+assert t['open_ratio']['verdict'] == 'consistent', t['open_ratio']     # [0.750, 0.850] holds 0.81
+assert t['closed_ratio']['verdict'] == 'contradicted', t['closed_ratio']  # [0.550, 0.650] misses 0.68
+assert t['closed_below_open']['verdict'] == 'reproduced'               # +0.2 on every bed
+assert t['closed_shaft_above']['verdict'] == 'reproduced'              # R_s 2 against 1 on every bed
+print('ok')
+)";
+  const fs::path script = fs::temp_directory_path() / ("pilebed_verdict_" + std::to_string(::getpid()) + ".py");
+  std::ofstream(script) << py;
+  EXPECT_EQ(run("/usr/bin/python3 '" + script.string() + "'"), 0);
+  fs::remove(script);
+}
+
+TEST(Records, TheReadmesQuoteTheirRecords) {
+  if (!have_python()) GTEST_SKIP() << "no /usr/bin/python3";
+  EXPECT_EQ(run(kCheck), 0);
+}
+
+TEST(Records, ANumberOrAVerdictThatDiffersIsFound) {
+  if (!have_python()) GTEST_SKIP() << "no /usr/bin/python3";
+  const fs::path readme = fs::path(PILEBED_SOURCE_DIR) / "README.md";
+  const fs::path n = edited(readme, "| 0.46 ± 0.11 |", "| 0.47 ± 0.11 |", "number.md");
+  EXPECT_EQ(run(kCheck + "'" + n.string() + "' 2>/dev/null"), 1);
+  const fs::path v = edited(readme, "| 0.81 | 0.46 [0.17, 0.74] | contradicted |", "| 0.81 | 0.46 [0.17, 0.74] | consistent |",
+                            "verdict.md");
+  EXPECT_EQ(run(kCheck + "'" + v.string() + "' 2>/dev/null"), 1);
+  const fs::path s = edited(readme, "| R_p + R_s, study | 28,412 |", "| R_p + R_s, study | 28,421 |", "study.md");
+  EXPECT_EQ(run(kCheck + "'" + s.string() + "' 2>/dev/null"), 1);
+  for (const fs::path& p : {n, v, s}) fs::remove(p);
+}
