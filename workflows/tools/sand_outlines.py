@@ -85,7 +85,7 @@ def main():
     tmp = None
     if out is None:
         # Written beside the target and renamed: a reader never sees half a file.
-        tmp = args.output + ".tmp"
+        tmp = f"{args.output}.tmp{os.getpid()}"  # its own: two makes may convert at once
         out = open(tmp, "w", newline="")
     w = csv.writer(out, lineterminator="\n")
     w.writerow(["grain", "x", "y"])
