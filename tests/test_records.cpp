@@ -96,3 +96,27 @@ TEST(Records, ANumberOrAVerdictThatDiffersIsFound) {
   EXPECT_EQ(run(kCheck + "'" + s.string() + "' 2>/dev/null"), 1);
   for (const fs::path& p : {n, v, s}) fs::remove(p);
 }
+
+// workflows/bearing.py against the tabulated factors (Vesić 1973, Table 4: N_q and N_γ at 30° and 40°) and
+// Brinch Hansen's depth factor at φ = 30°, D_f/B = 7 worked by hand: 1 + 2 · 0.57735 · 0.25 · arctan 7 = 1.41249.
+TEST(Bearing, TheStripFactorsAgainstTheirTables) {
+  if (!have_python()) GTEST_SKIP() << "no /usr/bin/python3";
+  const std::string py = R"(
+import sys
+sys.path.insert(0, ')" PILEBED_SOURCE_DIR R"(/workflows')
+import bearing as b
+for phi, nq, ng in ((30, 18.40, 22.40), (40, 64.20, 109.41), (20, 6.40, 5.39)):
+    assert abs(b.n_q(phi) - nq) < 0.01, (phi, b.n_q(phi))
+    assert abs(b.n_gamma(phi) - ng) < 0.01, (phi, b.n_gamma(phi))
+assert abs(b.d_q(30, 7.0, 1.0) - 1.41249) < 1e-5, b.d_q(30, 7.0, 1.0)
+assert abs(b.d_q(30, 0.5, 1.0) - (1 + 2 * 0.5773503 * 0.25 * 0.5)) < 1e-6   # k = D_f/B below 1
+c = b.strip_capacity(30, 375e3, 19e3, 1.0, 7.0)
+assert abs(c['Q'] - (375e3 * 18.4011 * 1.41249 + 0.5 * 19e3 * 22.4025)) < 0.002 * c['Q'], c
+assert abs(b.phi_for(c['Q'], 375e3, 19e3, 1.0, 7.0) - 30) < 1e-6
+print('ok')
+)";
+  const fs::path script = fs::temp_directory_path() / ("pilebed_bearing_" + std::to_string(::getpid()) + ".py");
+  std::ofstream(script) << py;
+  EXPECT_EQ(run("/usr/bin/python3 '" + script.string() + "'"), 0);
+  fs::remove(script);
+}
