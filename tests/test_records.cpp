@@ -63,6 +63,8 @@ assert v.difference([2, 3, 4], +1)[1] == 'reproduced'         # [0.516, 5.484]
 assert v.difference([2, 3, 4], -1)[1] == 'contradicted'
 assert v.difference([-2, -3, -4], -1)[1] == 'reproduced'
 assert v.value([0.81], 0.81)[1] == 'undecided'                # one bed: no interval
+assert v.beds_to_decide([1, 2, 3]) == 4     # n = 3: 4.303 / sqrt(3) = 2.48 > 2; n = 4: 3.182 / 2 = 1.59 < 2
+assert v.beds_to_decide([1, 1, 1]) == 2 and v.beds_to_decide([1, -1]) is None
 beds = [{'single_open': {'R_p': 9, 'R_s': 1, 'ratio': 1}, 'three_open': {'R_p': 7, 'R_s': 1, 'ratio': r},
          'three_closed': {'R_p': 5, 'R_s': 2, 'ratio': r - 0.2}} for r in (0.78, 0.80, 0.82)]
 t = {x['key']: x for x in v.trends(beds)}

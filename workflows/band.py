@@ -123,9 +123,12 @@ def tables(a, band, rows):
           "cost: the variant's own install + cure + load wall seconds per bed (mean), on a 2-core machine shared "
           "with other work.\n"]
     trend_keys = [t[0] for t in verdict.TRENDS]
-    head = "| variant | beds | " + " | ".join(t[1] for t in verdict.TRENDS) + " | cost (s/bed) |"
-    md += ["## The study's trends per variant\n", "Study: " + "; ".join(f"{t[1]} {t[2]}" for t in verdict.TRENDS) + ".\n",
-           head, "|---|---|" + "---|" * len(trend_keys) + "---|"]
+    head = ("| variant | beds | " + " | ".join(t[1] for t in verdict.TRENDS) +
+            " | beds to decide open − closed | cost (s/bed) |")
+    md += ["## The study's trends per variant\n", "Study: " + "; ".join(f"{t[1]} {t[2]}" for t in verdict.TRENDS) + ". "
+           "Beds to decide: how many beds the paired difference open − closed needs for its 95% interval to exclude "
+           "zero, if these beds' mean and spread were the truth (`verdict.beds_to_decide`).\n",
+           head, "|---|---|" + "---|" * len(trend_keys) + "---|---|"]
     detail = ["## The tip's share per variant and case (mean over the beds)\n",
               "| variant | case | beds | R_p | R_p_inside | R_p_cap | R_s | R_p/(R_p + R_s) | group ratio |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -142,8 +145,11 @@ def tables(a, band, rows):
         cost = [sum(r["wall_s"] for r in c.values()) for c in own]
         cells = [f"{t['cell']}: **{t['verdict']}**" if t["n"] else "–" for t in judged]
         mc = sum(cost) / len(cost) if cost else math.nan
-        md.append(f"| {name} | {len(own)} | " + " | ".join(cells) + f" | {mc:,.0f} |" if cost else
-                  f"| {name} | 0 | " + " | ".join(cells) + " | not run |")
+        decide = verdict.beds_to_decide([b["three_open"]["ratio"] - b["three_closed"]["ratio"] for b in beds
+                                         if "three_open" in b and "three_closed" in b])
+        dc = "–" if decide is None else str(decide)
+        md.append(f"| {name} | {len(own)} | " + " | ".join(cells) + f" | {dc} | {mc:,.0f} |" if cost else
+                  f"| {name} | 0 | " + " | ".join(cells) + f" | {dc} | not run |")
         for t in judged:
             out_rows.append([name, t["key"], t["n"]] + [f"{t[k]:.6g}" for k in ("mean", "lo", "hi", "half")] + [t["verdict"]])
         for c in CASES:

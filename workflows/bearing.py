@@ -52,3 +52,17 @@ def phi_for(Q: float, q0: float, gamma: float, width: float, depth: float) -> fl
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+# Friction angles from SPT N-values, as the Japan Road Association's Specifications for Highway Bridges (Part IV,
+# substructures) give them in the form commonly quoted from its 2012 and 1996 editions (N > 5; the study's layers:
+# surface N = 10, bearing N = 50). These are the field soil's angles the study's N-values imply; pilebed measures
+# its bed's own by biaxial tests and reads the two side by side.
+def phi_jra_2012(N: float, sigma_v_kpa: float) -> float:
+    """φ = 4.8 ln N1 + 21 with N1 = 170 N / (σ'v + 70), σ'v in kN/m² (degrees)."""
+    return 4.8 * math.log(170.0 * N / (sigma_v_kpa + 70.0)) + 21.0
+
+
+def phi_jra_1996(N: float) -> float:
+    """φ = 15 + √(15 N), at most 45° (degrees)."""
+    return min(45.0, 15.0 + math.sqrt(15.0 * N))

@@ -112,3 +112,18 @@ def trends(beds):
                     "cell": text(iv, d, scale, sign=kind == "difference") if iv.n else "–",
                     "verdict": verdict if iv.n else "not run"})
     return out
+
+
+def beds_to_decide(values: Iterable[Optional[float]], limit: int = 1000) -> Optional[int]:
+    """How many beds an ensemble needs for the interval of a difference to exclude zero, if the mean and sample
+    spread of these beds are the truth: the least n with t(0.975, n − 1) · s / √n < |mean| (None below two
+    values, or a zero mean; 2 when the spread is zero)."""
+    iv = interval(values)
+    if iv.n < 2 or not math.isfinite(iv.mean) or iv.mean == 0:
+        return None
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    sd = math.sqrt(sum((x - iv.mean) ** 2 for x in v) / (len(v) - 1))
+    for n in range(2, limit + 1):
+        if float(student_t.ppf(0.975, n - 1)) * sd / math.sqrt(n) < abs(iv.mean):
+            return n
+    return limit
