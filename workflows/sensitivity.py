@@ -25,17 +25,17 @@ and cases, run with the same overrides); a bed this run computes takes its row f
 import argparse
 import csv
 import io
-import json
 import math
 import os
-import sqlite3
 import subprocess
 import sys
 import time
 
-import h5py
-
-import json_read
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "python", "src"))
+import pilebed  # noqa: E402
+from pilebed import atomic, commands, jsonread  # noqa: E402
+from pilebed import stats as pstats  # noqa: E402
+from pilebed.scripts import run_main  # noqa: E402
 
 # case: (pile layout, frozen plug while curing), as workflows/pipeline.mk runs them.
 CASES = {"single_open": ("single", False), "three_open": ("three", False), "three_closed": ("three", True)}
@@ -53,9 +53,7 @@ def run(cmd, log):
 
 
 def meta(path):
-    with h5py.File(path, "r") as f:
-        raw = f["/pilebed/stage/meta"][()]
-        return json_read.loads(raw, path, "/pilebed/stage/meta")
+    return pilebed.open_checkpoint(path).meta
 
 
 def reported_at_01D(lm):
@@ -68,28 +66,21 @@ def reported_at_01D(lm):
 def overburden(path, tip_y, width):
     """Vertical stress of the free soil above the tip level, Σ m g / chamber width (N/m² per metre of
     thickness): what a bearing-capacity factor is measured against."""
-    with h5py.File(path, "r") as f:
-        kind = f["/pilebed/bodies/kind"][()]
-        y = f["/pilebed/bodies/y"][()]
-        m = f["/particles/bodies/mass"][()]
+    b = pilebed.open_checkpoint(path).bodies
+    kind, y, m = b["kind"], b["y"], b["mass"]
     return float(((kind == 0) & (y > tip_y)).astype(float) @ m) * 9.81 / width
 
 
 def metrics(index, stage):
-    con = sqlite3.connect(index)
-    rid = con.execute("SELECT MAX(run_id) FROM runs WHERE stage = ? AND status = 'ok'", (stage,)).fetchone()[0]
-    out = dict(con.execute("SELECT name, value FROM metrics WHERE run_id = ?", (rid,)).fetchall())
-    con.close()
+    ix = pilebed.open_index(index)
+    rid = ix.rows("SELECT MAX(run_id) AS run_id FROM runs WHERE stage = ? AND status = 'ok'", (stage,))[0]["run_id"]
+    out = ix.metrics_of(rid)
+    ix.close()
     return out
 
 
 def stats(v):
-    v = [x for x in v if x is not None and math.isfinite(x)]
-    if not v:
-        return float("nan"), float("nan")
-    m = sum(v) / len(v)
-    s = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else 0.0
-    return m, s
+    return pstats.mean_sd(v, sd_of_one=0.0)
 
 
 # One row of sensitivity.csv, in its column order; every other column is a number.
@@ -143,10 +134,7 @@ def earlier_rows(path, variants, cases):
 
 def write_replace(path, text):
     """The file under its name only once it is whole (written beside it, then renamed over it)."""
-    tmp = f"{path}.part"
-    with open(tmp, "w", newline="") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    atomic.write_text(path, text, newline="")
 
 
 def write_tables(a, rows, final):
@@ -252,11 +240,9 @@ def main():
                     shapes = f"{a.runs}/{a.scale}/seed{seed}/shapes.h5"
                     run(["make", "--no-print-directory", "-f", "workflows/pipeline.mk", f"SCALE={a.scale}", f"SEED={seed}",
                          f"THREADS={a.threads}", f"BUILD={b}", f"RUNS={a.runs}", shapes], log)
-                    cmd = [f"{b}/pilebed-deposit", "--shapes", shapes, "--scene", scene, "--set", f"seed={seed}",
-                           "--threads", str(a.threads), "--out", bed, "--resume", "--index", f"{bed_dir}/index.sqlite"]
-                    for x in extra:
-                        cmd += ["--set", x]
-                    run(cmd, log)
+                    run(commands.stage("deposit", build=b, inp=shapes, out=bed, scene=scene,
+                                       index=f"{bed_dir}/index.sqlite", scale=None, threads=a.threads, seed=seed,
+                                       sets=extra), log)
                 else:
                     run(["make", "--no-print-directory", "-f", "workflows/pipeline.mk", f"SCALE={a.scale}", f"SEED={seed}",
                          f"THREADS={a.threads}", f"BUILD={b}", f"RUNS={a.runs}", bed], log)
@@ -264,7 +250,7 @@ def main():
             os.makedirs(d, exist_ok=True)
             index = f"{d}/index.sqlite"
             timing = f"{d}/timing.json"
-            wall = json_read.load(timing) if os.path.exists(timing) else {}
+            wall = jsonread.load(timing) if os.path.exists(timing) else {}
             single = None
             if a.single_from:
                 other = f"{bed_dir}/sens/{a.single_from}/loaded.h5"
@@ -275,12 +261,11 @@ def main():
             for case in a.cases:
                 layout, frozen_plug = CASES[case]
 
-                def args(stage_case, frozen):
-                    out = ["--scene", scene, "--index", index, "--scale", a.scale, "--case", stage_case,
-                           "--threads", str(a.threads), "--resume"]
-                    for x in [f"pile.layout={layout}", f"seed={seed}"] + extra + ov + (["cure.plug=frozen"] if frozen else []):
-                        out += ["--set", x]
-                    return out
+                def stage(name, inp, out, stage_case, frozen):
+                    return commands.stage(name, build=b, inp=inp, out=out, scene=scene, index=index, scale=a.scale,
+                                          threads=a.threads, case=stage_case,
+                                          sets=[f"pile.layout={layout}", f"seed={seed}"] + extra + ov
+                                          + (["cure.plug=frozen"] if frozen else []))
                 # The single pile keeps the variant folder itself (older studies resume there); the row's
                 # installation is shared by its open and closed cases, as in workflows/pipeline.mk.
                 ci = d if case == "single_open" else f"{d}/three"
@@ -288,14 +273,13 @@ def main():
                 os.makedirs(ci, exist_ok=True)
                 os.makedirs(cc, exist_ok=True)
                 if not os.path.exists(f"{cc}/loaded.h5"):
-                    inst_sets = args("single_open" if case == "single_open" else "three_open", False)
-                    common = args(case, frozen_plug)
                     key = "install" if case == "single_open" else "three/install"
                     if not os.path.exists(f"{ci}/installed.h5"):
-                        wall[key] = run([f"{b}/pilebed-install", "--in", bed, "--out", f"{ci}/installed.h5"] + inst_sets, log)
-                    wall[f"{case}/cure"] = run([f"{b}/pilebed-cure", "--in", f"{ci}/installed.h5", "--out", f"{cc}/cured.h5"] + common, log)
-                    wall[f"{case}/load"] = run([f"{b}/pilebed-load", "--in", f"{cc}/cured.h5", "--out", f"{cc}/loaded.h5"] + common, log)
-                    json.dump(wall, open(timing, "w"))
+                        wall[key] = run(stage("install", bed, f"{ci}/installed.h5",
+                                              "single_open" if case == "single_open" else "three_open", False), log)
+                    wall[f"{case}/cure"] = run(stage("cure", f"{ci}/installed.h5", f"{cc}/cured.h5", case, frozen_plug), log)
+                    wall[f"{case}/load"] = run(stage("load", f"{cc}/cured.h5", f"{cc}/loaded.h5", case, frozen_plug), log)
+                    atomic.write_json(timing, wall)
                 lm = meta(f"{cc}/loaded.h5")
                 im = meta(f"{ci}/installed.h5")
                 k, pile = reported_at_01D(lm)
@@ -329,4 +313,4 @@ def main():
     write_tables(a, rows, final=True)
 
 if __name__ == "__main__":
-    main()
+    run_main("sensitivity.py", main)
