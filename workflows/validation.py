@@ -24,31 +24,31 @@ import math
 import os
 import re
 import shutil
-import sqlite3
 import sys
 import tempfile
 
-import h5py
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "python", "src"))
+import pilebed  # noqa: E402
+from pilebed import atomic, reference, stats  # noqa: E402
+from pilebed.scripts import run_main  # noqa: E402
 
-import json_read
-import verdict
+import verdict  # noqa: E402
 
 CASES = ["single_open", "three_open", "three_closed"]
-STUDY = {"single_open": (28412, 25504, 2870), "three_open": (23054, 21360, 1503), "three_closed": (19185, 15400, 3785)}
+STUDY = {c: (v["R_t"], v["R_p"], v["R_s"]) for c, v in reference.TABLE2.items()}
 
 
-def q(db, sql, args=()):
-    cur = db.execute(sql, args)
-    cols = [c[0] for c in cur.description]
-    return [dict(zip(cols, r)) for r in cur.fetchall()]
+def q(ix, sql, args=()):
+    return ix.rows(sql, args)
+
+
+def open_index(path):
+    """A bed's or a sensitivity variant's index, of whatever schema version it was made with (records are kept)."""
+    return pilebed.open_index(path, min_version=1)
 
 
 def ms(v):
-    v = [x for x in v if x is not None and math.isfinite(x)]
-    if not v:
-        return float("nan"), float("nan")
-    m = sum(v) / len(v)
-    return m, (math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else float("nan"))
+    return stats.mean_sd(v)
 
 
 def pm(v, d=2, scale=1.0):
@@ -104,7 +104,7 @@ def bed_record(folder, variant=None):
     index = os.path.join(folder, "index.sqlite") if not variant else os.path.join(folder, "sens", variant, "index.sqlite")
     if not os.path.exists(index):
         return None
-    db = sqlite3.connect(f"file:{index}?mode=ro", uri=True)
+    db = open_index(index)
     t2 = {r["case_name"]: r for r in q(db, SENS_CASES if variant else "SELECT * FROM table2 ORDER BY bed_run_id DESC")}
     if any(c not in t2 for c in CASES):
         return None
@@ -128,19 +128,16 @@ def bed_record(folder, variant=None):
                   (SELECT value FROM metrics m WHERE m.run_id = r.run_id AND m.name = 'time_neighbour_s') AS t_neighbour
                   FROM runs r LEFT JOIN cases c ON c.case_id = r.case_id WHERE r.status = 'ok' ORDER BY r.run_id"""
     if variant:  # the bed's own stages first (fit, deposit), from the bed's index
-        bed_db = sqlite3.connect(f"file:{os.path.join(folder, 'index.sqlite')}?mode=ro", uri=True)
+        bed_db = open_index(os.path.join(folder, "index.sqlite"))
         for r in q(bed_db, wall_sql):
             if r["stage"] in ("fit", "deposit"):
                 rec["cost"][f"{r['case_name']}/{r['stage']}"] = r
     for r in q(db, wall_sql):
         rec["cost"][f"{r['case_name']}/{r['stage']}"] = r
     single = os.path.join(folder, "sens", variant, "loaded.h5") if variant else os.path.join(folder, "single_open", "loaded.h5")
-    with h5py.File(single, "r") as f:
-        rec["revision"] = f.attrs.get("git_revision", f.attrs.get("program_version", b"?"))
-        rec["revision"] = rec["revision"].decode() if isinstance(rec["revision"], bytes) else str(rec["revision"])
-        raw = f["/pilebed/stage/meta"][()]
-        meta = json_read.loads(raw, single, "/pilebed/stage/meta")
-        rec["wall_model"] = meta.get("piles", {}).get("wall_model", "capsule")
+    ck = pilebed.open_checkpoint(single)
+    rec["revision"] = str(ck.provenance.get("git_revision", ck.provenance.get("program_version", "?")))
+    rec["wall_model"] = ck.meta.get("piles", {}).get("wall_model", "capsule")
     return rec
 
 
@@ -327,12 +324,8 @@ def write_csv(path, rows):
     write_text(path, buf.getvalue())
 
 
-def write_text(path, text):
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+write_text = atomic.write_text
 
 
 if __name__ == "__main__":
-    main()
+    run_main("validation.py", main)

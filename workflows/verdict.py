@@ -13,9 +13,13 @@ of freedom, m ± t(0.975, n − 1) · s / √n, and:
 The interval's half-width is always given beside the verdict: a wide interval is consistent with much.
 """
 import math
+import os
+import sys
 from typing import Iterable, NamedTuple, Optional, Tuple, Union
 
-from scipy.stats import t as student_t
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "python", "src"))
+from pilebed import reference  # noqa: E402
+from pilebed.stats import t975  # noqa: E402
 
 RULE = ("95% confidence interval of the mean over the beds (Student's t, n − 1 degrees of freedom); a study "
         "value is consistent when inside it (a range: when the two meet), contradicted when outside; a "
@@ -41,7 +45,7 @@ def interval(values: Iterable[Optional[float]]) -> Interval:
     if n < 2:
         return Interval(n, m, math.nan, math.nan, math.nan)
     sd = math.sqrt(sum((x - m) ** 2 for x in v) / (n - 1))
-    h = float(student_t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    h = t975(n - 1) * sd / math.sqrt(n)
     return Interval(n, m, m - h, m + h, h)
 
 
@@ -84,13 +88,18 @@ def _share(b):
     return s["R_p"] / (s["R_p"] + s["R_s"])
 
 
+_SHARE = reference.RP_OVER_RT_SINGLE
+_GO, _GC = reference.GROUP_RATIO["three_open"], reference.GROUP_RATIO["three_closed"]
+_RS = reference.TABLE2["three_closed"]["R_s"] - reference.TABLE2["three_open"]["R_s"]
 TRENDS = [
-    ("tip_share", "R_p/(R_p + R_s) of the single open pile", "0.85–0.90", (0.85, 0.90), "value", _share, 2, 1.0),
-    ("open_ratio", "open group ratio (R_p + R_s)", "0.81", 0.81, "value", lambda b: b["three_open"]["ratio"], 2, 1.0),
-    ("closed_ratio", "closed group ratio (R_p + R_s)", "0.68", 0.68, "value", lambda b: b["three_closed"]["ratio"], 2, 1.0),
-    ("closed_below_open", "closed group ratio below open (open − closed)", "+0.13", 1, "difference",
+    ("tip_share", "R_p/(R_p + R_s) of the single open pile", f"{_SHARE[0]:.2f}–{_SHARE[1]:.2f}", _SHARE, "value", _share,
+     2, 1.0),
+    ("open_ratio", "open group ratio (R_p + R_s)", f"{_GO:.2f}", _GO, "value", lambda b: b["three_open"]["ratio"], 2, 1.0),
+    ("closed_ratio", "closed group ratio (R_p + R_s)", f"{_GC:.2f}", _GC, "value", lambda b: b["three_closed"]["ratio"], 2,
+     1.0),
+    ("closed_below_open", "closed group ratio below open (open − closed)", f"{_GO - _GC:+.2f}", 1, "difference",
      lambda b: b["three_open"]["ratio"] - b["three_closed"]["ratio"], 2, 1.0),
-    ("closed_shaft_above", "R_s of the closed centre pile above the open one's (closed − open, kN/m)", "+2,282", 1,
+    ("closed_shaft_above", "R_s of the closed centre pile above the open one's (closed − open, kN/m)", f"{_RS:+,}", 1,
      "difference", lambda b: b["three_closed"]["R_s"] - b["three_open"]["R_s"], 0, 1e-3),
 ]
 
@@ -124,6 +133,6 @@ def beds_to_decide(values: Iterable[Optional[float]], limit: int = 1000) -> Opti
     v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
     sd = math.sqrt(sum((x - iv.mean) ** 2 for x in v) / (len(v) - 1))
     for n in range(2, limit + 1):
-        if float(student_t.ppf(0.975, n - 1)) * sd / math.sqrt(n) < abs(iv.mean):
+        if t975(n - 1) * sd / math.sqrt(n) < abs(iv.mean):
             return n
     return limit
