@@ -64,6 +64,9 @@ endforeach()
 target_link_libraries(pilebed_base PRIVATE PkgConfig::XXHASH Boost::headers OpenMP::OpenMP_CXX)
 target_link_libraries(pilebed_engine PUBLIC pilebed_base OpenMP::OpenMP_CXX)
 target_link_libraries(pilebed_model PUBLIC pilebed_engine nlohmann_json::nlohmann_json Eigen3::Eigen)
+# A scene's "extends": "<scale>" names workflows/scales/<scale>.json of this source tree ($PILEBED_SCALES first).
+set_source_files_properties(${CMAKE_SOURCE_DIR}/core/model/scene.cpp PROPERTIES
+  COMPILE_DEFINITIONS PILEBED_SCALES_DIR="${CMAKE_SOURCE_DIR}/workflows/scales")
 target_link_libraries(pilebed_measure PUBLIC pilebed_model)
 target_link_libraries(pilebed_io PUBLIC pilebed_model PRIVATE ${HDF5_C_LIBRARIES} SQLite::SQLite3)
 target_include_directories(pilebed_io PRIVATE ${HDF5_INCLUDE_DIRS})
@@ -107,3 +110,11 @@ add_test(NAME Layers.AWrongWayIncludeIsRefused
   COMMAND ${CMAKE_COMMAND} -DPILEBED_ROOT=${CMAKE_SOURCE_DIR}/tests/fixtures/layers_wrong_way
           -P ${CMAKE_SOURCE_DIR}/cmake/check_layers.cmake)
 set_tests_properties(Layers.AWrongWayIncludeIsRefused PROPERTIES WILL_FAIL TRUE)
+# python/: the package's tests (pytest, Debian's python3-pytest): `unit` without the stages (the make rules
+# against the drivers' commands, the scene and case checks, the scripts reading through the package), `run` on a
+# user's case outside the repository made end to end by workflows/pipeline.mk with the stages built here.
+foreach(kind unit run)
+  add_test(NAME Python.${kind} COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider ${CMAKE_SOURCE_DIR}/python/tests/${kind})
+  set_tests_properties(Python.${kind} PROPERTIES TIMEOUT 900 ENVIRONMENT
+    "PILEBED_BINARY_DIR=${CMAKE_BINARY_DIR};PYTHONPATH=${CMAKE_SOURCE_DIR}/python/src;OMP_WAIT_POLICY=passive")
+endforeach()
