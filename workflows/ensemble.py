@@ -100,13 +100,16 @@ def main():
             L.append(f"| {q} | {gr[q]['beds']} | {interval(gr[q], 1, 3)} |")
     d = gr.get("open_minus_closed_R_p_plus_R_s_ratio")
     if d and d["ci95_low"] is not None:
+        # The rule of workflows/verdict.py, on the query's interval of the paired difference.
         if d["ci95_low"] > 0:
-            verdict = (f"the open ratio is above the closed one (the study's order, {GO:.2f} > {GC:.2f}): the interval of "
-                       "the paired difference excludes zero")
+            verdict = ("closed below open is *reproduced*: the interval of the paired difference open − closed "
+                       "excludes zero with the study's sign (0.81 > 0.68)")
         elif d["ci95_high"] < 0:
-            verdict = "the open ratio is below the closed one (against the study's order): the interval of the paired difference excludes zero"
+            verdict = ("closed below open is *contradicted*: the interval of the paired difference open − closed "
+                       "excludes zero with the other sign")
         else:
-            verdict = "the open and closed ratios are not distinguishable at 95%: the interval of the paired difference contains zero"
+            verdict = ("closed below open is *undecided*: the interval of the paired difference open − closed "
+                       "contains zero")
         L.append(f"\nOn these {d['beds']} beds {verdict}. The study's difference is {GO:.2f} − {GC:.2f} = {GO - GC:.2f}.\n")
 
     fig, ax = plt.subplots(1, 3, figsize=(13, 4.2))

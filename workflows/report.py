@@ -19,6 +19,9 @@ import pilebed  # noqa: E402
 from pilebed import atomic, reference  # noqa: E402
 from pilebed import cases as case_table  # noqa: E402
 from pilebed.scripts import fail, run_main  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bearing  # noqa: E402
+import verdict  # noqa: E402
 
 # The study's Table 2 (kN per metre), for comparison only: different particles and bed.
 STUDY = reference.TABLE2
@@ -67,9 +70,53 @@ def soil(w, ix):
             w(f"| {r['layer']} | {fmt(num(r, 'tests'))} | {fmt(num(r, 'phi_peak_fit_deg'), 1)}° | "
               f"{fmt(num(r, 'c_peak_kPa'), 1)} | {fmt(num(r, 'r2_peak'), 3)} | {fmt(num(r, 'phi_cv_fit_deg'), 1)}° | "
               f"{fmt(num(r, 'c_cv_kPa'), 1)} |")
+    w(f"\nThe study's bearing layer: N = 50, φ = 30° (its Section 2). The N-value formulas of the Road Bridge "
+      f"Specifications, as commonly quoted, give for N = 50 φ = {bearing.phi_jra_2012(50, 375):.1f}° (2012: 4.8 ln N1 + 21, "
+      f"N1 = 170 N / (σ'v + 70) at the tips' σ'v ≈ 375 kPa) or {bearing.phi_jra_1996(50):.1f}° (1996: 15 + √(15 N)); for "
+      f"the surface layer's N = 10, {bearing.phi_jra_2012(10, 170):.1f}° (at σ'v ≈ 170 kPa) or {bearing.phi_jra_1996(10):.1f}°. "
+      "These are the field soil's angles; the bed's own are measured above.\n")
     w("\nA test is quasi-static here when its inertial number stayed at most 1e-3, the side walls' stress within 2% "
       "of σ3 and the walls' stress within 2% of the contacts' (interval means); a sample of a few dozen clumps "
       "(the tiny scale) is a smoke test, not an element test.\n")
+
+
+def capacity(w, ix, runs, t2):
+    """The single open pile's R_p + R_s against the strip's bearing capacity at the bearing layer's measured angles
+    (workflows/bearing.py), at this bed's overburden."""
+    if "single_open" not in t2:
+        return
+    try:
+        fits = {r["layer"]: r for r in ix.query_text("soil", "--fit")}
+    except pilebed.Error:
+        return
+    fb = fits.get("bearing")
+    path = os.path.join(runs, "single_open", "cured.h5")
+    if not fb or not os.path.exists(path):
+        return
+    ck = pilebed.open_checkpoint(path)
+    lm = pilebed.open_checkpoint(os.path.join(runs, "single_open", "loaded.h5")).meta
+    tip_y = lm["load"]["tip_y_start"]
+    ch = lm["piles"]["chamber"]
+    b = ck.bodies
+    q0 = float(((b["kind"] == 0) & (b["y"] > tip_y)).astype(float) @ b["mass"]) * 9.81 / (ch["right"] - ch["left"])
+    depth = float(ix.parameters(t2["single_open"]["load_run_id"]).get("pile.install_depth", 7.0))
+    D = float(lm["piles"]["diameter"])
+    num = lambda k: float(fb[k])  # noqa: E731
+    rows = [(f"φ_peak = {num('phi_peak_fit_deg'):.1f}° (bearing layer, fit)", num("phi_peak_fit_deg")),
+            (f"φ_cv = {num('phi_cv_fit_deg'):.1f}° (fit)", num("phi_cv_fit_deg")), ("the study's φ = 30°", 30.0)]
+    w("## The tip's capacity against the bed's own strength\n")
+    w(f"The plane-strain bearing capacity of a strip B = D = {D:g} m wide at the tip depth D_f = {depth:g} m "
+      "(`workflows/bearing.py`: q_u = q0 N_q d_q + ½ γ B N_γ, Prandtl–Reissner N_q, Vesić's N_γ, Brinch Hansen's "
+      f"depth factor, shape factors 1), at this bed's overburden q0 = {q0 / 1e3:,.0f} kPa and γ = q0 / D_f:\n")
+    w("| angle | N_q | d_q | strip capacity (kN/m) |")
+    w("|---|---|---|---|")
+    for label, phi in rows:
+        c = bearing.strip_capacity(phi, q0, q0 / depth, D, depth)
+        w(f"| {label} | {c['N_q']:.1f} | {c['d_q']:.2f} | {fmt(c['Q'] / 1e3)} |")
+    rps = t2["single_open"]["R_p"] + t2["single_open"]["R_s"]
+    w(f"\nThe single open pile here: R_p + R_s = {fmt(rps / 1e3)} kN/m at 0.1 D, what the strip carries at "
+      f"φ = {bearing.phi_for(rps, q0, q0 / depth, D, depth):.1f}°; the study's {reference.TABLE2['single_open']['R_t']:,} "
+      f"kN/m needs φ = {bearing.phi_for(1e3 * reference.TABLE2['single_open']['R_t'], q0, q0 / depth, D, depth):.1f}°.\n")
 
 
 def costs(w, ix):
@@ -198,6 +245,18 @@ def main():
     w(f"| three-pile, closed | {fmt(gr.get('three_closed_R_t_ratio'), 2)} | {fmt(gr.get('three_closed_R_p_plus_R_s_ratio'), 2)} | "
       f"{reference.GROUP_RATIO['three_closed']:.2f} |")
     w("")
+
+    if all(c in t2 for c in ("single_open", "three_open", "three_closed")):
+        bed = {c: {"R_p": t2[c]["R_p"], "R_s": t2[c]["R_s"], "ratio": t2[c]["R_t_ratio"]} for c in t2}
+        w("## The study's trends on this bed\n")
+        w("One bed gives each trend one value and no interval: by the rule of `workflows/verdict.py` every verdict "
+          "needs two beds at least (`make ensemble`, `workflows/band.py`).\n")
+        w("| trend | study | this bed | verdict |")
+        w("|---|---|---|---|")
+        for t in verdict.trends([bed]):
+            w(f"| {t['what']} | {t['study']} | {t['cell']} | {t['verdict']} |")
+        w("")
+    capacity(w, ix, a.runs, t2)
 
     w("## Every stage: energy balance and wall time\n")
     w("| run | case | stage | steps | wall time (s) | W_boundary (J) | D_visc (J) | D_fric (J) | err (J) | err / turnover |")
