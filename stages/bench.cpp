@@ -19,7 +19,6 @@
 
 #include "core/engine/bench_bed.hpp"
 #include "core/engine/engine.hpp"
-#include "core/base/digest.hpp"
 #include "core/engine/pair_forces.hpp"
 #include "core/base/error.hpp"
 #include "pilebed/version.hpp"
@@ -36,25 +35,6 @@ struct Run {
   std::string state;   // digest of the final state: the same bits on every thread count, run after run
 };
 
-// The world's state in stable-id and key order (slots and threads must not show): every body's pose,
-// velocity and gathered force, every contact's history, books and force.
-std::string state_digest(const World& w) {
-  Digester d;
-  for (std::size_t id = 0; id < w.body_slot.size(); ++id) {
-    const int b = w.body_slot[id];
-    const double v[] = {w.bx[b], w.by[b], w.bth[b], w.bc[b], w.bs[b], w.bvx[b], w.bvy[b], w.bw[b], w.bfx[b], w.bfy[b], w.btq[b]};
-    d.add(v, sizeof v);
-  }
-  for (const std::int32_t k : w.corder) {
-    const Contact& c = w.contacts[k];
-    const ContactForce& f = w.cforce[k];
-    const double v[] = {c.fs, c.d_visc, c.d_fric, c.w_bnd, f.fx, f.fy, f.ta, f.tb};
-    d.add(&w.ckey[k], sizeof(std::uint64_t));
-    d.add(v, sizeof v);
-  }
-  return d.hex();
-}
-
 Run run_once(const std::string& bed, const BenchBedOptions& opt, long steps, int threads) {
   omp_set_num_threads(threads);
   World w = load_bench_bed(bed, opt);
@@ -69,7 +49,7 @@ Run run_once(const std::string& bed, const BenchBedOptions& opt, long steps, int
   r.bodies = w.n_bodies();
   r.contacts = w.contacts.size();
   r.times = w.times;
-  r.state = state_digest(w);
+  r.state = bench_state_digest(w);
   return r;
 }
 

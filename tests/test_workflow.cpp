@@ -1,7 +1,8 @@
 // The tiny workflow end to end (workflows/pipeline.mk): make runs the whole DAG;
 // the index holds the three cases, the report's numbers are the index's, the
 // figures are real images; a run killed mid-stage and re-made, and a make -j2
-// run, give the same numbers as an uninterrupted -j1 run.
+// run, give the same numbers and outputs as an uninterrupted -j1 run, whose
+// outputs' module digests are the golden ones (tests/golden.hpp).
 #include <gtest/gtest.h>
 #include <omp.h>
 #include <sqlite3.h>
@@ -21,6 +22,7 @@
 #include <vector>
 
 #include "files.hpp"
+#include "golden.hpp"
 
 #ifndef PILEBED_SOURCE_DIR
 #define PILEBED_SOURCE_DIR "."
@@ -105,6 +107,7 @@ bool png_size(const fs::path& p, unsigned* w, unsigned* h) {
 struct Reference {
   bool ok = false;
   std::vector<std::string> capacities;
+  std::map<std::string, std::string> modules;  // each output's module digest (golden.hpp), by path
 };
 
 Reference& reference() {
@@ -113,6 +116,7 @@ Reference& reference() {
     const fs::path runs = scratch() / "a";
     if (std::system(make_cmd(runs).c_str()) != 0) return r;
     r.capacities = query(runs / "tiny" / "index.sqlite", kCapacities);
+    r.modules = pilebed::testing::module_digests(runs / "tiny");
     r.ok = true;
     return r;
   }();
@@ -208,6 +212,7 @@ void killed_and_remade() {
   EXPECT_FALSE(fs::exists(runs / "tiny" / "bed.h5")) << "killed, yet a final bed exists";
   ASSERT_EQ(std::system(make_cmd(runs).c_str()), 0) << "re-make failed; see " << runs << ".log";
   EXPECT_EQ(query(runs / "tiny" / "index.sqlite", kCapacities), ref.capacities);
+  EXPECT_EQ(pilebed::testing::module_digests(runs / "tiny"), ref.modules);
 }
 
 // Two make jobs sharing the cores (THREADS=auto: each stage's thread count is its share of the cores, and
@@ -218,6 +223,7 @@ void parallel_make() {
   const fs::path runs = scratch() / "c";
   ASSERT_EQ(std::system(make_cmd(runs, "-j2 THREADS=auto").c_str()), 0) << "make -j2 failed; see " << runs << ".log";
   EXPECT_EQ(query(runs / "tiny" / "index.sqlite", kCapacities), ref.capacities);
+  EXPECT_EQ(pilebed::testing::module_digests(runs / "tiny"), ref.modules);
   // The deposition ran alone (its shapes before it, the branches after): every core was its share.
   const int procs = omp_get_num_procs();
   const std::string dep = pilebed::testing::slurp((runs / "tiny" / "bed.log").string());
@@ -251,6 +257,13 @@ TEST(WorkflowTiny, EndToEndThenKilledThenParallel) {
     end_to_end();
   }
   if (HasFatalFailure()) return;
+  {
+    // The golden references (tests/fixtures/golden.json): each stage output's module digest.
+    SCOPED_TRACE("golden module digests");
+    const Reference& ref = reference();
+    EXPECT_GE(ref.modules.size(), 12u);  // shapes, bed, 2 installs, 3 cures, 3 loads, the biaxial tests
+    pilebed::testing::check_golden("tiny_pipeline", ref.modules);
+  }
   {
     SCOPED_TRACE("killed and re-made");
     killed_and_remade();

@@ -6,6 +6,7 @@
 #include <sstream>
 #include <vector>
 
+#include "core/base/digest.hpp"
 #include "core/base/error.hpp"
 
 namespace pilebed {
@@ -115,6 +116,23 @@ World load_bench_bed(const std::string& path, const BenchBedOptions& opt) {
   w.add_plane({0, opt.width, 0.0, -1, 0, 0});
   w.add_plane({0, 0.0, 0.0, 0, 1, 0});
   return w;
+}
+
+std::string bench_state_digest(const World& w) {
+  Digester d;
+  for (std::size_t id = 0; id < w.body_slot.size(); ++id) {
+    const int b = w.body_slot[id];
+    const double v[] = {w.bx[b], w.by[b], w.bth[b], w.bc[b], w.bs[b], w.bvx[b], w.bvy[b], w.bw[b], w.bfx[b], w.bfy[b], w.btq[b]};
+    d.add(v, sizeof v);
+  }
+  for (const std::int32_t k : w.corder) {
+    const Contact& c = w.contacts[k];
+    const ContactForce& f = w.cforce[k];
+    const double v[] = {c.fs, c.d_visc, c.d_fric, c.w_bnd, f.fx, f.fy, f.ta, f.tb};
+    d.add(&w.ckey[k], sizeof(std::uint64_t));
+    d.add(v, sizeof v);
+  }
+  return d.hex();
 }
 
 }  // namespace pilebed

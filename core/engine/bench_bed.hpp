@@ -17,4 +17,9 @@ struct BenchBedOptions {
 // Reads the bed; InputError names the file, the line and the field.
 World load_bench_bed(const std::string& csv_path, const BenchBedOptions& opt = {});
 
+// The world's state in stable-id and key order, so that neither slots nor threads show: every body's pose,
+// velocity and gathered force, every contact's key, history, books and force. pilebed-bench prints it after
+// its runs; the golden test (tests/test_golden.cpp) holds it after a fixed number of steps.
+std::string bench_state_digest(const World& w);
+
 }  // namespace pilebed
