@@ -138,6 +138,8 @@ int element_segment_forces(World& w, double dt_hist) {
   const Segment* S = w.segs.data();
   const std::int32_t* bslot = w.body_slot.data();
   const double *bvx = w.bvx.data(), *bvy = w.bvy.data();
+  const double* binvm = w.binvm.data();
+  const std::int32_t* ebody = w.ebody.data();
   int bad = 0;
 #pragma omp parallel for schedule(static) reduction(| : bad)
   for (std::int64_t q = ncc; q < ncc + ncs; ++q) {
@@ -163,7 +165,9 @@ int element_segment_forces(World& w, double dt_hist) {
       release_contact(c, F[q], PT[ea.mat * nm + sg.mat].ks, nx, ny, vbx - vax, vby - vay, d2 > 0 ? dt_hist : 0.0);
       continue;
     }
-    const double ft = apply_contact_law(PT[ea.mat * nm + sg.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[q]);
+    const auto sizes = [&] { return element_wall_sizes(ea.r, binvm[ebody[c.a]]); };
+    const double ft =
+        apply_contact_law(PT[ea.mat * nm + sg.mat], {nx, ny, delta, vbx - vax, vby - vay}, sizes, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     c.w_bnd += (F[q].fx * vbx + F[q].fy * vby) * dt_hist;
@@ -206,7 +210,8 @@ int element_plane_forces(World& w, double dt_hist) {
       release_contact(c, F[q], PT[ea.mat * nm + pl.mat].ks, nx, ny, -vax, -vay, dt_hist);
       continue;
     }
-    const double ft = apply_contact_law(PT[ea.mat * nm + pl.mat], nx, ny, delta, -vax, -vay, dt_hist, c, F[q]);
+    const auto sizes = [&] { return element_wall_sizes(ea.r, w.binvm[w.ebody[c.a]]); };
+    const double ft = apply_contact_law(PT[ea.mat * nm + pl.mat], {nx, ny, delta, -vax, -vay}, sizes, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     bad |= delta > ratio * ea.r;
@@ -290,7 +295,11 @@ void check_finite(const World& w) {
 
 CriticalStep critical_dt(const World& w) {
   CriticalStep out;
-  for (const ContactParams& p : w.pair_table) out.k_max = std::max({out.k_max, p.kn, p.ks});
+  // A law whose stiffness grows with the overlap is bounded at the largest element and the overlap limit.
+  double r_max = 0;
+  for (const ElemHot& e : w.el) r_max = std::max(r_max, e.r);
+  for (const ContactParams& p : w.pair_table)
+    out.k_max = std::max(out.k_max, contact_stiffness_bound(p, r_max, w.params.max_overlap_ratio));
   double omega_max = 0;
   for (std::size_t b = 0; b < w.bx.size(); ++b) {
     if (w.bkind[b] != BodyKind::Dynamic) continue;
@@ -482,8 +491,8 @@ const Ledger& evaluate_ledger(World& w) {
       const ElementGap g = element_gap(ea, eb);
       if (g.apart()) continue;
       const double delta = g.rs - std::sqrt(g.d2);
-      const ContactParams& p = w.pair(ea.mat, eb.mat);
-      SE[k] = 0.5 * p.kn * delta * delta + c.fs * c.fs / (2 * p.ks);
+      const auto sizes = [&] { return element_pair_sizes(ea.r, eb.r, w.binvm[w.ebody[c.a]], w.binvm[w.ebody[c.b]]); };
+      SE[k] = contact_strain_energy(w.pair(ea.mat, eb.mat), delta, c.fs, sizes);
     }
 #pragma omp for schedule(static)
     for (std::int64_t k = ncc; k < nc; ++k) {
@@ -492,8 +501,8 @@ const Ledger& evaluate_ledger(World& w) {
       const ContactGeometry g = contact_geometry(w, kk);
       if (!g.touching) continue;
       const int mb = kk < w.n_cc + w.n_cs ? w.segs[c.b].mat : w.planes[c.b].mat;
-      const ContactParams& p = w.pair(E[c.a].mat, mb);
-      SE[k] = 0.5 * p.kn * g.overlap * g.overlap + c.fs * c.fs / (2 * p.ks);
+      const auto sizes = [&] { return element_wall_sizes(E[c.a].r, w.binvm[w.ebody[c.a]]); };
+      SE[k] = contact_strain_energy(w.pair(E[c.a].mat, mb), g.overlap, c.fs, sizes);
     }
   }
   double es = 0, dv = w.retired_visc, df = w.retired_fric, wb = w.retired_w;

@@ -25,56 +25,62 @@ inline void scatter_scalar(ElemForce* S, const Contact& c, const ContactForce& f
   else S[c.b].add(-f.fx, -f.fy, f.tb);
 }
 
+// One contact of the element–element range: its geometry, then its pair's law where the elements touch, or
+// the release where they are apart with something held (nothing else where apart). The scalar kernel runs it
+// for every contact; the vector kernel for the contacts of a group whose law has no four-lane evaluation,
+// so both give the same bits. Returns whether it touches (its force is then to be added) and whether its
+// overlap exceeds the limit.
+struct PairOutcome {
+  bool touching = false, bad = false;
+};
+inline PairOutcome pair_contact(World& w, std::int64_t k, double dt_hist) {
+  Contact& c = w.contacts[k];
+  ContactForce& f = w.cforce[k];
+  const ElemHot& ea = w.el[c.a];
+  const ElemHot& eb = w.el[c.b];
+  const ElementGap g = element_gap(ea, eb);
+  const bool apart = g.apart();
+  if (apart && !contact_held(c, f)) return {};
+  // The geometry, also where apart (the release books the last drift with it, as the vector kernel does).
+  const double d = std::sqrt(g.d2);
+  const double inv = 1.0 / d;
+  const double nx = g.dx * inv, ny = g.dy * inv;
+  const double delta = g.rs - d;
+  const double arm_a = ea.r - 0.5 * delta, arm_b = eb.r - 0.5 * delta;
+  // Contact-point velocities: v + ω × r, with r = +arm_a n for a and −arm_b n for b.
+  const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
+  const double vbx = eb.vx + eb.w * arm_b * ny, vby = eb.vy - eb.w * arm_b * nx;
+  const ContactParams& p = w.pair_table[ea.mat * w.n_mat + eb.mat];
+  if (apart) {
+    release_contact(c, f, p.ks, nx, ny, vbx - vax, vby - vay, dt_hist);
+    return {};
+  }
+  const auto sizes = [&] { return element_pair_sizes(ea.r, eb.r, w.binvm[w.ebody[c.a]], w.binvm[w.ebody[c.b]]); };
+  const double ft = apply_contact_law(p, {nx, ny, delta, vbx - vax, vby - vay}, sizes, dt_hist, c, f);
+  f.ta = arm_a * ft;
+  f.tb = arm_b * ft;
+  if (ea.driven | eb.driven) {
+    // Work done on the system by a driven body: its contact force on the other
+    // side times its own contact-point velocity.
+    const double pw = (eb.driven ? f.fx * vbx + f.fy * vby : 0.0) - (ea.driven ? f.fx * vax + f.fy * vay : 0.0);
+    c.w_bnd += pw * dt_hist;
+  }
+  return {true, delta > w.params.max_overlap_ratio * std::min(ea.r, eb.r)};
+}
+
 }  // namespace
 
-// Per touching pair: ≈70 flops, one sqrt, one division; the loop streams contacts (56 B) and forces
-// (32 B), reads two element lines and adds into two element
-// sums. A pair apart adds nothing: its force is zero, and a sum that starts at +0 is never −0 (x + y rounds
-// to −0 only where both are −0), so adding ±0 would change no bit.
-
+// A pair apart adds nothing: its force is zero, and a sum that starts at +0 is never −0 (x + y rounds to −0
+// only where both are −0), so adding ±0 would change no bit.
 int pair_forces_scalar(World& w, double dt_hist, std::int64_t k0, std::int64_t k1, std::vector<SpillEntry>* aside) {
   ElemForce* S = w.esum.data();
   const std::uint8_t* spill = w.scatter.spill.data();
-  const double ratio = w.params.max_overlap_ratio;
-  Contact* C = w.contacts.data();
-  ContactForce* F = w.cforce.data();
-  const ElemHot* E = w.el.data();
-  const ContactParams* PT = w.pair_table.data();
-  const int nm = w.n_mat;
   int bad = 0;
   for (std::int64_t k = k0; k < k1; ++k) {
-    Contact& c = C[k];
-    const ElemHot& ea = E[c.a];
-    const ElemHot& eb = E[c.b];
-    const ElementGap g = element_gap(ea, eb);
-    const double dx = g.dx, dy = g.dy, rs = g.rs;
-    const bool apart = g.apart();
-    if (apart && !contact_held(c, F[k])) continue;
-    // The geometry, also where apart (the release books the last drift with it, as the vector kernel does).
-    const double d = std::sqrt(g.d2);
-    const double inv = 1.0 / d;
-    const double nx = dx * inv, ny = dy * inv;
-    const double delta = rs - d;
-    const double arm_a = ea.r - 0.5 * delta, arm_b = eb.r - 0.5 * delta;
-    // Contact-point velocities: v + ω × r, with r = +arm_a n for a and −arm_b n for b.
-    const double vax = ea.vx - ea.w * arm_a * ny, vay = ea.vy + ea.w * arm_a * nx;
-    const double vbx = eb.vx + eb.w * arm_b * ny, vby = eb.vy - eb.w * arm_b * nx;
-    if (apart) {
-      release_contact(c, F[k], PT[ea.mat * nm + eb.mat].ks, nx, ny, vbx - vax, vby - vay, dt_hist);
-      continue;
-    }
-    const double ft = apply_contact_law(PT[ea.mat * nm + eb.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[k]);
-    F[k].ta = arm_a * ft;
-    F[k].tb = arm_b * ft;
-    if (ea.driven | eb.driven) {
-      // Work done on the system by a driven body: its contact force on the other
-      // side times its own contact-point velocity.
-      const double pw = (eb.driven ? F[k].fx * vbx + F[k].fy * vby : 0.0) -
-                        (ea.driven ? F[k].fx * vax + F[k].fy * vay : 0.0);
-      c.w_bnd += pw * dt_hist;
-    }
-    bad |= delta > ratio * std::min(ea.r, eb.r);
-    scatter_scalar(S, c, F[k], spill[k], aside);
+    const PairOutcome o = pair_contact(w, k, dt_hist);
+    if (!o.touching) continue;
+    bad |= o.bad;
+    scatter_scalar(S, w.contacts[k], w.cforce[k], spill[k], aside);
   }
   return bad;
 }
@@ -263,8 +269,88 @@ PILEBED_AVX2 int geometry_avx2(const World& w, std::int64_t k0, std::int64_t gro
 #define PILEBED_PARAM(field)                                                                             \
   (same ? _mm256_set1_pd(P[0]->field) : _mm256_set_pd(P[3]->field, P[2]->field, P[1]->field, P[0]->field))
 
-// The contact law on the contacts st keeps (from k0): apply_contact_law where touching, release_contact
-// where apart, as pair_forces_scalar does, term for term, four at a time.
+// What a four-lane evaluation reads of four contacts (the geometry of the stretch, the history and books
+// loaded from the contacts) and what it gives back (the new history and books, blended for touching and
+// apart; the force and the tangential force where touching).
+struct Law4In {
+  __m256d nx, ny, delta, touch, vrx, vry;
+  __m256d FS, DV, DF, VN, VT;  // fs, d_visc, d_fric, vis_n, vis_t as loaded
+};
+struct Law4Out {
+  __m256d fs, dv, df, vn, vt;  // the contact's new history and books
+  __m256d fx, fy, ft;          // where touching: the force on a and F_t
+};
+
+// LinearLaw's four-lane evaluation (contact_law.hpp): evaluate_contact<LinearLaw> where touching,
+// release_contact where apart, term for term, the branches turned into selects.
+PILEBED_AVX2 __attribute__((always_inline)) inline Law4Out linear_law4(const ContactParams* const (&P)[4], bool same, __m256d dt, const Law4In& in) {
+  const __m256d zero = _mm256_setzero_pd(), two = _mm256_set1_pd(2.0), sign = _mm256_set1_pd(-0.0);
+  const __m256d kn = PILEBED_PARAM(kn), ks = PILEBED_PARAM(ks), cn = PILEBED_PARAM(cn);
+  const __m256d cs = PILEBED_PARAM(cs), mu = PILEBED_PARAM(mu);
+  const __m256d nx = in.nx, ny = in.ny, delta = in.delta, touch = in.touch, vrx = in.vrx, vry = in.vry;
+  const __m256d FS = in.FS, DV = in.DV, DF = in.DF, VN = in.VN, VT = in.VT;
+
+  const __m256d ddot = _mm256_xor_pd(_mm256_add_pd(_mm256_mul_pd(vrx, nx), _mm256_mul_pd(vry, ny)), sign);
+  const __m256d vt = _mm256_sub_pd(_mm256_mul_pd(vry, nx), _mm256_mul_pd(vrx, ny));
+  const __m256d fel = _mm256_mul_pd(kn, delta);
+  __m256d fn = _mm256_add_pd(fel, _mm256_mul_pd(cn, ddot));
+  fn = _mm256_blendv_pd(fn, zero, _mm256_cmp_pd(fn, zero, _CMP_LT_OQ));
+  const __m256d s_try = _mm256_add_pd(FS, _mm256_mul_pd(_mm256_mul_pd(ks, vt), dt));
+  const __m256d ft_try = _mm256_add_pd(s_try, _mm256_mul_pd(cs, vt));
+  const __m256d cap = _mm256_mul_pd(mu, fn);
+  const __m256d sliding = _mm256_cmp_pd(_mm256_andnot_pd(sign, ft_try), cap, _CMP_GT_OQ);
+  const __m256d capped = _mm256_or_pd(_mm256_and_pd(sign, ft_try), _mm256_andnot_pd(sign, cap));  // copysign
+  const __m256d ft = _mm256_blendv_pd(ft_try, capped, sliding);
+  const __m256d s = _mm256_blendv_pd(s_try, ft, sliding);
+  const __m256d nfn = _mm256_xor_pd(fn, sign);
+  Law4Out out;
+  out.fx = _mm256_sub_pd(_mm256_mul_pd(nfn, nx), _mm256_mul_pd(ft, ny));
+  out.fy = _mm256_add_pd(_mm256_mul_pd(nfn, ny), _mm256_mul_pd(ft, nx));
+  out.ft = ft;
+  // The books: the trapezoid of the viscous forces over the drift (contact_law.hpp).
+  const __m256d half = _mm256_set1_pd(0.5);
+  const __m256d vis_n = _mm256_sub_pd(fn, fel);
+  const __m256d vis_t = _mm256_blendv_pd(_mm256_mul_pd(cs, vt), zero, sliding);
+  const __m256d visc_touch = _mm256_add_pd(
+      DV, _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(VN, vis_n)), ddot),
+                                      _mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(VT, vis_t)), vt)),
+                        dt));
+  const __m256d visc_release = _mm256_add_pd(
+      DV, _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(half, VN), ddot), _mm256_mul_pd(_mm256_mul_pd(half, VT), vt)),
+                        dt));
+  // The friction books' one division: (s² − FS²) / 2ks where touching (used where it slides), FS² / 2ks
+  // where apart (used where a held spring is released). No lane uses both, and a group where no lane uses
+  // either (most, in a bed at rest) skips it.
+  const __m256d fs_set = _mm256_cmp_pd(FS, zero, _CMP_NEQ_UQ);
+  const __m256d fs2 = _mm256_mul_pd(FS, FS);
+  __m256d q_fric = zero;
+  if (_mm256_movemask_pd(_mm256_blendv_pd(fs_set, sliding, touch)) != 0)
+    q_fric = _mm256_div_pd(_mm256_blendv_pd(fs2, _mm256_sub_pd(_mm256_mul_pd(s, s), fs2), touch), _mm256_mul_pd(two, ks));
+  const __m256d fric_slide =
+      _mm256_add_pd(DF, _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(FS, s)), vt), dt), q_fric));
+  // release_contact(), where apart: a spring that held force is released, the force cleared. A contact
+  // kept that is apart is kept for that (its spring or force was not zero), so every lane apart releases.
+  const __m256d fric_release = _mm256_blendv_pd(DF, _mm256_add_pd(DF, q_fric), fs_set);
+  out.fs = _mm256_and_pd(touch, s);
+  out.dv = _mm256_blendv_pd(visc_release, visc_touch, touch);
+  out.df = _mm256_blendv_pd(fric_release, _mm256_blendv_pd(DF, fric_slide, sliding), touch);
+  out.vn = _mm256_and_pd(touch, vis_n);
+  out.vt = _mm256_and_pd(touch, vis_t);
+  return out;
+}
+
+#undef PILEBED_PARAM
+
+// The contacts of a group whose law has no four-lane evaluation, one by one as the scalar kernel does them;
+// the lanes past the end of the packed list repeat its last contact and are left out. Out of line: the
+// linear law's loop keeps its registers.
+[[gnu::noinline, gnu::cold]] void law_lanes_scalar(World& w, double dt_hist, const std::int64_t (&j)[4], std::int64_t lanes) {
+  for (std::int64_t l = 0; l < lanes; ++l) pair_contact(w, j[l], dt_hist);
+}
+
+// The law on the contacts st keeps (from k0), four at a time: the four-lane evaluation where the four pairs
+// are of a law that has one (the linear law), else each contact on its own as the scalar kernel does it
+// (pair_contact); then the torques, a driven side's power and the stores.
 PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stretch& st) {
   const ElemHot* E = w.el.data();
   Contact* C = w.contacts.data();
@@ -272,76 +358,51 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
   const ContactParams* PT = w.pair_table.data();
   const std::uint32_t* CL = w.cclass.data();
   const __m256i driven_a = _mm256_set1_epi64x(World::kClassDrivenA), driven_b = _mm256_set1_epi64x(World::kClassDrivenB);
-  const __m256d zero = _mm256_setzero_pd(), two = _mm256_set1_pd(2.0), sign = _mm256_set1_pd(-0.0);
   const __m256d dt = _mm256_set1_pd(dt_hist);
   for (std::int64_t i = 0; i < st.n; i += 4) {
     const std::int64_t j[4] = {k0 + st.off[i], k0 + st.off[i + 1], k0 + st.off[i + 2], k0 + st.off[i + 3]};
-    Contact* c[4] = {C + j[0], C + j[1], C + j[2], C + j[3]};
-    ContactForce* f[4] = {F + j[0], F + j[1], F + j[2], F + j[3]};
     // The pair classes of the four (World::cclass): the material pair and the driven sides.
     const std::uint32_t cl[4] = {CL[j[0]], CL[j[1]], CL[j[2]], CL[j[3]]};
-    const __m256i cl64 = _mm256_cvtepu32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(cl)));
-    const __m256d da = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_a), driven_a));
-    const __m256d db = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_b), driven_b));
     const std::uint32_t p0 = cl[0] & World::kClassPair;
     const bool same = (cl[1] & World::kClassPair) == p0 && (cl[2] & World::kClassPair) == p0 &&
                       (cl[3] & World::kClassPair) == p0;
     const ContactParams* P[4];
     for (int l = 0; l < 4; ++l) P[l] = PT + (cl[l] & World::kClassPair);
-    const __m256d kn = PILEBED_PARAM(kn), ks = PILEBED_PARAM(ks), cn = PILEBED_PARAM(cn);
-    const __m256d cs = PILEBED_PARAM(cs), mu = PILEBED_PARAM(mu);
+    const bool linear = same ? P[0]->law == ContactLaw::linear
+                             : P[0]->law == ContactLaw::linear && P[1]->law == ContactLaw::linear &&
+                                   P[2]->law == ContactLaw::linear && P[3]->law == ContactLaw::linear;
+    if (!linear) [[unlikely]] {
+      law_lanes_scalar(w, dt_hist, j, std::min<std::int64_t>(4, st.n - i));
+      continue;
+    }
+    Contact* c[4] = {C + j[0], C + j[1], C + j[2], C + j[3]};
+    ContactForce* f[4] = {F + j[0], F + j[1], F + j[2], F + j[3]};
+    const __m256i cl64 = _mm256_cvtepu32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(cl)));
+    const __m256d da = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_a), driven_a));
+    const __m256d db = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(cl64, driven_b), driven_b));
+    Law4In in;
     // History and books (fs, d_visc, d_fric, w_bnd are contiguous in a Contact).
-    __m256d FS = _mm256_loadu_pd(&c[0]->fs), DV = _mm256_loadu_pd(&c[1]->fs);
-    __m256d DF = _mm256_loadu_pd(&c[2]->fs), WB = _mm256_loadu_pd(&c[3]->fs);
-    transpose4(FS, DV, DF, WB);
+    __m256d WB = _mm256_loadu_pd(&c[3]->fs);
+    in.FS = _mm256_loadu_pd(&c[0]->fs);
+    in.DV = _mm256_loadu_pd(&c[1]->fs);
+    in.DF = _mm256_loadu_pd(&c[2]->fs);
+    transpose4(in.FS, in.DV, in.DF, WB);
     // The viscous forces of the last evaluation (vis_n, vis_t follow w_bnd): lanes 0 and 2, then 1 and 3.
     const __m256d V02 = _mm256_set_m128d(_mm_loadu_pd(&c[2]->vis_n), _mm_loadu_pd(&c[0]->vis_n));
     const __m256d V13 = _mm256_set_m128d(_mm_loadu_pd(&c[3]->vis_n), _mm_loadu_pd(&c[1]->vis_n));
-    const __m256d VN = _mm256_unpacklo_pd(V02, V13), VT = _mm256_unpackhi_pd(V02, V13);
+    in.VN = _mm256_unpacklo_pd(V02, V13);
+    in.VT = _mm256_unpackhi_pd(V02, V13);
+    in.nx = _mm256_load_pd(st.nx + i);
+    in.ny = _mm256_load_pd(st.ny + i);
+    in.delta = _mm256_load_pd(st.delta + i);
+    in.touch = _mm256_load_pd(st.touch + i);
+    in.vrx = _mm256_load_pd(st.vrx + i);
+    in.vry = _mm256_load_pd(st.vry + i);
+    const Law4Out out = linear_law4(P, same, dt, in);
+    const __m256d touch = in.touch;
 
-    const __m256d nx = _mm256_load_pd(st.nx + i), ny = _mm256_load_pd(st.ny + i);
-    const __m256d delta = _mm256_load_pd(st.delta + i), touch = _mm256_load_pd(st.touch + i);
-    const __m256d vrx = _mm256_load_pd(st.vrx + i), vry = _mm256_load_pd(st.vry + i);
-
-    // apply_contact_law, term for term.
-    const __m256d ddot = _mm256_xor_pd(_mm256_add_pd(_mm256_mul_pd(vrx, nx), _mm256_mul_pd(vry, ny)), sign);
-    const __m256d vt = _mm256_sub_pd(_mm256_mul_pd(vry, nx), _mm256_mul_pd(vrx, ny));
-    const __m256d fel = _mm256_mul_pd(kn, delta);
-    __m256d fn = _mm256_add_pd(fel, _mm256_mul_pd(cn, ddot));
-    fn = _mm256_blendv_pd(fn, zero, _mm256_cmp_pd(fn, zero, _CMP_LT_OQ));
-    const __m256d s_try = _mm256_add_pd(FS, _mm256_mul_pd(_mm256_mul_pd(ks, vt), dt));
-    const __m256d ft_try = _mm256_add_pd(s_try, _mm256_mul_pd(cs, vt));
-    const __m256d cap = _mm256_mul_pd(mu, fn);
-    const __m256d sliding = _mm256_cmp_pd(_mm256_andnot_pd(sign, ft_try), cap, _CMP_GT_OQ);
-    const __m256d capped = _mm256_or_pd(_mm256_and_pd(sign, ft_try), _mm256_andnot_pd(sign, cap));  // copysign
-    const __m256d ft = _mm256_blendv_pd(ft_try, capped, sliding);
-    const __m256d s = _mm256_blendv_pd(s_try, ft, sliding);
-    const __m256d nfn = _mm256_xor_pd(fn, sign);
-    const __m256d fx = _mm256_sub_pd(_mm256_mul_pd(nfn, nx), _mm256_mul_pd(ft, ny));
-    const __m256d fy = _mm256_add_pd(_mm256_mul_pd(nfn, ny), _mm256_mul_pd(ft, nx));
-    // The books: the trapezoid of the viscous forces over the drift (contact_law.hpp).
-    const __m256d half = _mm256_set1_pd(0.5);
-    const __m256d vis_n = _mm256_sub_pd(fn, fel);
-    const __m256d vis_t = _mm256_blendv_pd(_mm256_mul_pd(cs, vt), zero, sliding);
-    const __m256d visc_touch = _mm256_add_pd(
-        DV, _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(VN, vis_n)), ddot),
-                                        _mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(VT, vis_t)), vt)),
-                          dt));
-    const __m256d visc_release = _mm256_add_pd(
-        DV, _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(half, VN), ddot), _mm256_mul_pd(_mm256_mul_pd(half, VT), vt)),
-                          dt));
-    // The friction books' one division: (s² − FS²) / 2ks where touching (used where it slides), FS² / 2ks
-    // where apart (used where a held spring is released). No lane uses both, and a group where no lane uses
-    // either (most, in a bed at rest) skips it.
-    const __m256d fs_set = _mm256_cmp_pd(FS, zero, _CMP_NEQ_UQ);
-    const __m256d fs2 = _mm256_mul_pd(FS, FS);
-    __m256d q_fric = zero;
-    if (_mm256_movemask_pd(_mm256_blendv_pd(fs_set, sliding, touch)) != 0)
-      q_fric = _mm256_div_pd(_mm256_blendv_pd(fs2, _mm256_sub_pd(_mm256_mul_pd(s, s), fs2), touch), _mm256_mul_pd(two, ks));
-    const __m256d fric_slide =
-        _mm256_add_pd(DF, _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(FS, s)), vt), dt), q_fric));
-    const __m256d ta = _mm256_mul_pd(_mm256_load_pd(st.arm_a + i), ft);
-    const __m256d tb = _mm256_mul_pd(_mm256_load_pd(st.arm_b + i), ft);
+    const __m256d ta = _mm256_mul_pd(_mm256_load_pd(st.arm_a + i), out.ft);
+    const __m256d tb = _mm256_mul_pd(_mm256_load_pd(st.arm_b + i), out.ft);
     // A driven side's power (the pile's contacts only): its contact point's velocity, computed again from the
     // element lines by the geometry's point_velocities().
     __m256d wb_touch = WB;
@@ -350,33 +411,27 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
       const std::int32_t sb[4] = {c[0]->b, c[1]->b, c[2]->b, c[3]->b};
       const Lanes A = load_elements(E, sa), B = load_elements(E, sb);
       const PointVelocities v =
-          point_velocities(A, B, _mm256_load_pd(st.arm_a + i), _mm256_load_pd(st.arm_b + i), nx, ny);
-      const __m256d pw = _mm256_sub_pd(_mm256_and_pd(db, _mm256_add_pd(_mm256_mul_pd(fx, v.vbx), _mm256_mul_pd(fy, v.vby))),
-                                       _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(fx, v.vax), _mm256_mul_pd(fy, v.vay))));
+          point_velocities(A, B, _mm256_load_pd(st.arm_a + i), _mm256_load_pd(st.arm_b + i), in.nx, in.ny);
+      const __m256d pw =
+          _mm256_sub_pd(_mm256_and_pd(db, _mm256_add_pd(_mm256_mul_pd(out.fx, v.vbx), _mm256_mul_pd(out.fy, v.vby))),
+                        _mm256_and_pd(da, _mm256_add_pd(_mm256_mul_pd(out.fx, v.vax), _mm256_mul_pd(out.fy, v.vay))));
       wb_touch = _mm256_add_pd(WB, _mm256_mul_pd(pw, dt));
     }
 
-    // release_contact(), where apart: a spring that held force is released, the force cleared. A contact
-    // kept that is apart is kept for that (its spring or force was not zero), so every lane apart releases.
-    const __m256d fric_release = _mm256_blendv_pd(DF, _mm256_add_pd(DF, q_fric), fs_set);
-
-    __m256d fs_new = _mm256_and_pd(touch, s);
-    __m256d dv_new = _mm256_blendv_pd(visc_release, visc_touch, touch);
-    __m256d df_new = _mm256_blendv_pd(fric_release, _mm256_blendv_pd(DF, fric_slide, sliding), touch);
+    __m256d fs_new = out.fs, dv_new = out.dv, df_new = out.df;
     __m256d wb_new = _mm256_blendv_pd(WB, wb_touch, _mm256_and_pd(touch, _mm256_or_pd(da, db)));
     transpose4(fs_new, dv_new, df_new, wb_new);
     _mm256_storeu_pd(&c[0]->fs, fs_new);
     _mm256_storeu_pd(&c[1]->fs, dv_new);
     _mm256_storeu_pd(&c[2]->fs, df_new);
     _mm256_storeu_pd(&c[3]->fs, wb_new);
-    const __m256d vn_new = _mm256_and_pd(touch, vis_n), vt_new = _mm256_and_pd(touch, vis_t);
-    const __m256d W02 = _mm256_unpacklo_pd(vn_new, vt_new), W13 = _mm256_unpackhi_pd(vn_new, vt_new);
+    const __m256d W02 = _mm256_unpacklo_pd(out.vn, out.vt), W13 = _mm256_unpackhi_pd(out.vn, out.vt);
     _mm_storeu_pd(&c[0]->vis_n, _mm256_castpd256_pd128(W02));
     _mm_storeu_pd(&c[2]->vis_n, _mm256_extractf128_pd(W02, 1));
     _mm_storeu_pd(&c[1]->vis_n, _mm256_castpd256_pd128(W13));
     _mm_storeu_pd(&c[3]->vis_n, _mm256_extractf128_pd(W13, 1));
-    __m256d fx_new = _mm256_and_pd(touch, fx);
-    __m256d fy_new = _mm256_and_pd(touch, fy);
+    __m256d fx_new = _mm256_and_pd(touch, out.fx);
+    __m256d fy_new = _mm256_and_pd(touch, out.fy);
     __m256d ta_new = _mm256_and_pd(touch, ta);
     __m256d tb_new = _mm256_and_pd(touch, tb);
     transpose4(fx_new, fy_new, ta_new, tb_new);
@@ -386,8 +441,6 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
     _mm256_storeu_pd(&f[3]->fx, tb_new);
   }
 }
-
-#undef PILEBED_PARAM
 
 // One side's contribution: added into its element's sum, or put aside (its spill bit).
 PILEBED_AVX2 inline void add_or_aside(ElemForce* S, std::int32_t e, __m256d v, bool put_aside,

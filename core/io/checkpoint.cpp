@@ -65,17 +65,22 @@ void write_params_attrs(const Group& g, const SimParams& p) {
 void write_material_table(const Group& g, const World& w) {
   g.write_attr("n_mat", std::int32_t{w.n_mat});
   const Shape s{w.n_mat, w.n_mat};
-  const std::pair<const char*, double ContactParams::*> cols[] = {
-      {"kn", &ContactParams::kn}, {"ks", &ContactParams::ks}, {"cn", &ContactParams::cn},
-      {"cs", &ContactParams::cs}, {"mu", &ContactParams::mu}};
-  const char* units[] = {"N m-1", "N m-1", "N s m-1", "N s m-1", nullptr};
-  int u = 0;
-  for (const auto& [name, member] : cols) {
+  // The fields of the registered laws (contact_params.hpp): the linear law's in every file, another law's
+  // and each pair's law only where some pair uses one, so a table of linear pairs is written as it was
+  // before there were laws to choose.
+  unsigned used = 0;
+  for (const ContactParams& p : w.pair_table) used |= law_bit(p.law);
+  for (const ContactField& f : kContactFields) {
+    if (!(f.laws & (used | law_bit(ContactLaw::linear)))) continue;
     std::vector<double> v(w.pair_table.size());
-    for (std::size_t i = 0; i < v.size(); ++i) v[i] = w.pair_table[i].*member;
-    h5::Object d = g.write(name, v, s);
-    if (units[u]) d.write_attr_vlen("unit", units[u]);
-    ++u;
+    for (std::size_t i = 0; i < v.size(); ++i) v[i] = w.pair_table[i].*f.member;
+    h5::Object d = g.write(f.name, v, s);
+    if (f.unit) d.write_attr_vlen("unit", f.unit);
+  }
+  if (used & ~law_bit(ContactLaw::linear)) {
+    std::vector<std::int32_t> law(w.pair_table.size());
+    for (std::size_t i = 0; i < law.size(); ++i) law[i] = static_cast<std::int32_t>(w.pair_table[i].law);
+    g.write("law", law, s);
   }
 }
 
@@ -295,10 +300,24 @@ void read_materials(const Group& g, World& w) {
   const std::int32_t n = g.read_attr<std::int32_t>("n_mat");
   if (n <= 0) throw InputError(g.file(), g.where("n_mat"), "a positive number of materials", std::to_string(n));
   const Shape s{n, n};
-  const auto kn = g.read<double>("kn", s), ks = g.read<double>("ks", s), cn = g.read<double>("cn", s),
-             cs = g.read<double>("cs", s), mu = g.read<double>("mu", s);
   std::vector<ContactParams> t(static_cast<std::size_t>(n) * n);
-  for (std::size_t i = 0; i < t.size(); ++i) t[i] = {kn[i], ks[i], cn[i], cs[i], mu[i]};
+  // No `law`: every pair is linear (write_material_table).
+  unsigned used = law_bit(ContactLaw::linear);
+  if (g.exists("law")) {
+    const auto law = g.read<std::int32_t>("law", s);
+    for (std::size_t i = 0; i < t.size(); ++i) {
+      if (law[i] < 0 || law[i] >= kContactLaws)
+        bad(g, "law", "a contact law id in [0, " + std::to_string(kContactLaws) + ")",
+            std::to_string(law[i]) + " at index " + std::to_string(i));
+      t[i].law = static_cast<ContactLaw>(law[i]);
+      used |= law_bit(t[i].law);
+    }
+  }
+  for (const ContactField& f : kContactFields) {
+    if (!(f.laws & used)) continue;  // no pair reads it: left at zero, as written
+    const auto v = g.read<double>(f.name, s);
+    for (std::size_t i = 0; i < t.size(); ++i) t[i].*f.member = v[i];
+  }
   w.set_materials(n, std::move(t));
 }
 

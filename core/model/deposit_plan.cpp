@@ -6,6 +6,7 @@
 #include <numbers>
 
 #include "core/base/error.hpp"
+#include "core/engine/contact_law.hpp"
 #include "core/engine/engine.hpp"
 #include "core/model/deposit.hpp"
 #include "core/model/deposit_steps.hpp"
@@ -48,6 +49,8 @@ std::vector<ContactParams> settle_table(const MaterialTable& t, double h, const 
       else m = std::max(ma, mb);
       if (!(m > 0)) continue;
       ContactParams& p = out[static_cast<std::size_t>(a) * n + b];
+      // The linear law's dashpots; a law that sets its damping by a parameter of its own keeps it.
+      if (p.law != ContactLaw::linear) continue;
       p.cn = std::max(p.cn, 2 * h * std::sqrt(p.kn * m));
       p.cs = std::max(p.cs, 2 * h * std::sqrt(p.ks * m));
     }
@@ -146,7 +149,11 @@ struct Lightest {
 
 Lightest lightest_bodies(const Setup& s) {
   Lightest l;
-  for (const ContactParams& p : s.settle) l.kmax = std::max({l.kmax, p.kn, p.ks});
+  // The largest element any lift can draw bounds a stiffness that grows with the overlap (contact_law.hpp).
+  double r_max = 0;
+  for (const TemplateInfo& t : s.tmpl) r_max = std::max(r_max, s.smax * t.bound);
+  for (const ContactParams& p : s.settle)
+    l.kmax = std::max(l.kmax, contact_stiffness_bound(p, r_max, SimParams{}.max_overlap_ratio));
   l.m_light.assign(static_cast<std::size_t>(s.table.size()), 0.0);
   for (int m : {s.m_bearing, s.m_surface}) {
     l.m_light[m] = 1e300;
@@ -169,6 +176,7 @@ double settling_damping_ratio(const Setup& s, const std::vector<double>& m_light
     for (int b = 0; b < s.table.size(); ++b) {
       if (!(s.m_rep[a] > 0 || s.m_rep[b] > 0)) continue;
       const ContactParams& p = s.settle[static_cast<std::size_t>(a) * s.table.size() + b];
+      if (p.law != ContactLaw::linear) continue;  // the linear law's damping ratio (settle_table)
       const double mu = (s.m_rep[a] > 0 && s.m_rep[b] > 0) ? std::min(m_light[a], m_light[b]) / 2
                                                             : std::max(m_light[a], m_light[b]);
       zeta = std::max({zeta, p.cn / (2 * std::sqrt(p.kn * mu)), p.cs / (2 * std::sqrt(p.ks * mu))});

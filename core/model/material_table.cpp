@@ -12,21 +12,16 @@
 namespace pilebed {
 
 using matparts::check_params;
-using matparts::finite_positive;
 using matparts::pad;
 using matparts::value_text;
 
 void matparts::check_params(const ContactParams& p, const std::string& file, const std::string& prefix) {
-  auto bad = [&](const char* f, const char* expected, double got) {
-    throw InputError(file, prefix + "." + f, expected, value_text(got));
-  };
-  // kn > 0: a zero normal spring lets elements pass through each other and makes the critical step
-  // infinite; ks = 0 (frictionless spring) is allowed.
-  if (!finite_positive(p.kn)) bad("kn", "a normal spring > 0 N/m", p.kn);
-  if (!(std::isfinite(p.ks) && p.ks >= 0)) bad("ks", "a tangential spring >= 0 N/m", p.ks);
-  if (!(std::isfinite(p.cn) && p.cn >= 0)) bad("cn", "a normal dashpot >= 0 N*s/m", p.cn);
-  if (!(std::isfinite(p.cs) && p.cs >= 0)) bad("cs", "a tangential dashpot >= 0 N*s/m", p.cs);
-  if (!(std::isfinite(p.mu) && p.mu >= 0)) bad("mu", "a friction coefficient >= 0", p.mu);
+  // The fields of the pair's law (contact_params.hpp), each as its row says. A normal spring must be > 0: a
+  // zero one lets elements pass through each other and makes the critical step infinite; ks = 0
+  // (frictionless spring) is allowed.
+  for (const ContactField& f : kContactFields)
+    if ((f.laws & law_bit(p.law)) && !field_value_ok(f, p.*f.member))
+      throw InputError(file, prefix + "." + f.name, f.expected, value_text(p.*f.member));
 }
 
 namespace {
@@ -39,8 +34,6 @@ int role_rank(MaterialRole r) {
   }
   return 0;
 }
-
-double series(double a, double b) { return a + b > 0 ? a * b / (a + b) : 0.0; }
 
 }  // namespace
 
@@ -114,16 +107,20 @@ ContactParams MaterialTable::default_pair(const Material& a, const Material& b) 
   if (a.name == b.name) return a.p;
   const int ra = role_rank(a.role), rb = role_rank(b.role);
   if (ra != rb) return ra > rb ? a.p : b.p;
-  // Two different materials of one role (in practice two soil layers). Series springs: the contact
-  // is the two elements' compliances one after the other. Mean dashpots and min friction follow SPEC.
-  // Note: this gives k/2 for two layers of equal stiffness, while a layer against itself keeps k.
+  // Two different materials of one role (in practice two soil layers), each field of their law as its row
+  // of kContactFields says. Series springs: the contact is the two elements' compliances one after the
+  // other. Mean dashpots and min friction follow SPEC (tan is increasing on [0, 90°), so the smaller angle is
+  // the smaller coefficient). Note: this gives k/2 for two layers of equal stiffness, while a layer against
+  // itself keeps k.
+  if (a.p.law != b.p.law)
+    throw InputError("material table", "pair " + a.name + "/" + b.name,
+                     "one contact law for two materials of one role (no rule combines " + std::string(law_name(a.p.law)) +
+                         " and " + law_name(b.p.law) + ")",
+                     std::string(law_name(a.p.law)) + " and " + law_name(b.p.law));
   ContactParams p;
-  p.kn = series(a.p.kn, b.p.kn);
-  p.ks = series(a.p.ks, b.p.ks);
-  p.cn = 0.5 * (a.p.cn + b.p.cn);
-  p.cs = 0.5 * (a.p.cs + b.p.cs);
-  // tan is increasing on [0, 90°), so the smaller angle is the smaller coefficient.
-  p.mu = std::min(a.p.mu, b.p.mu);
+  p.law = a.p.law;
+  for (const ContactField& f : kContactFields)
+    if (f.laws & law_bit(p.law)) p.*f.member = combine_field(f, a.p.*f.member, b.p.*f.member);
   return p;
 }
 
@@ -139,7 +136,15 @@ std::string format_pair_table(const MaterialTable& t) {
         << "  " << pad(fmt("%.3e", p.ks), 10, true) << "  " << pad(fmt("%.3e", p.cn), 10, true) << "  "
         << pad(fmt("%.3e", p.cs), 10, true) << "  " << pad(fmt("%.4f", p.mu), 7, true) << "  "
         << pad(fmt("%.2f", std::atan(p.mu) * 180.0 / std::numbers::pi), 7, true)
-        << (t.is_overridden(a, b) ? "  override" : "") << "\n";
+        << (t.is_overridden(a, b) ? "  override" : "");
+      // A law other than the linear one: its name and the fields it reads that the columns do not show.
+      if (p.law != ContactLaw::linear) {
+        o << "  " << law_name(p.law);
+        for (const ContactField& f : kContactFields)
+          if ((f.laws & law_bit(p.law)) && !(f.laws & law_bit(ContactLaw::linear)))
+            o << " " << f.name << " " << fmt("%.4g", p.*f.member);
+      }
+      o << "\n";
     }
   return o.str();
 }

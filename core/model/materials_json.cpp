@@ -26,15 +26,30 @@ struct Reader {
     return j;
   }
   void only(const json& obj, const std::string& path, std::initializer_list<const char*> keys) const {
+    only(obj, path, std::vector<std::string>(keys.begin(), keys.end()));
+  }
+  void only(const json& obj, const std::string& path, const std::vector<std::string>& keys) const {
     for (auto it = obj.begin(); it != obj.end(); ++it) {
       bool known = false;
-      for (const char* k : keys) known = known || it.key() == k;
+      for (const std::string& k : keys) known = known || it.key() == k;
       if (!known) {
         std::string list;
-        for (const char* k : keys) list += (list.empty() ? "" : ", ") + std::string(k);
+        for (const std::string& k : keys) list += (list.empty() ? "" : ", ") + k;
         throw InputError(file, path + "." + it.key(), "a known key (" + list + ")", "an unknown key");
       }
     }
+  }
+  // "law": absent for the linear law, else one of the registered names (contact_params.hpp).
+  ContactLaw law(const json& obj, const std::string& path, ContactLaw fallback) const {
+    if (!obj.contains("law")) return fallback;
+    const std::string name = string(obj, path, "law");
+    ContactLaw l;
+    if (!law_from_name(name, &l)) {
+      std::string list;
+      for (const char* n : kContactLawNames) list += (list.empty() ? "\"" : ", \"") + std::string(n) + "\"";
+      throw InputError(file, path + ".law", "a contact law (" + list + ")", "\"" + name + "\"");
+    }
+    return l;
   }
   // Missing and not nullable: error. Null and nullable: NaN. Missing and optional: fallback.
   double number(const json& obj, const std::string& path, const char* key, bool required, bool nullable,
@@ -58,12 +73,24 @@ struct Reader {
   }
 };
 
+// The contact fields law l reads (contact_params.hpp); mu_too false leaves out the friction coefficient
+// (a material gives its angle instead).
+std::vector<const ContactField*> law_fields(ContactLaw l, bool mu_too) {
+  std::vector<const ContactField*> out;
+  for (const ContactField& f : kContactFields)
+    if ((f.laws & law_bit(l)) && (mu_too || f.member != &ContactParams::mu)) out.push_back(&f);
+  return out;
+}
+
 Material read_material(const Reader& r, const json& j, const std::string& path) {
   r.object(j, path);
-  r.only(j, path,
-         {"name", "role", "density", "stiffness_density", "element_mass", "poisson", "spt_n", "h", "friction_deg",
-          "vp", "vsd", "vs", "kn", "ks", "cn", "cs"});
+  const ContactLaw law = r.law(j, path, ContactLaw::linear);
+  std::vector<std::string> keys{"name", "role", "density", "stiffness_density", "element_mass", "poisson", "spt_n",
+                                "h", "friction_deg", "vp", "vsd", "vs", "law"};
+  for (const ContactField* f : law_fields(law, false)) keys.push_back(f->name);
+  r.only(j, path, keys);
   Material m;
+  m.p.law = law;
   m.name = r.string(j, path, "name");
   if (m.name.empty() || m.name.find('/') != std::string::npos)
     throw InputError(r.file, path + ".name", "a non-empty name without '/'", "\"" + m.name + "\"");
@@ -85,10 +112,7 @@ Material read_material(const Reader& r, const json& j, const std::string& path) 
   m.vp = r.number(j, path, "vp", false, true);
   m.vsd = r.number(j, path, "vsd", false, true);
   m.vs = r.number(j, path, "vs", false, true);
-  m.p.kn = r.number(j, path, "kn", true, false);
-  m.p.ks = r.number(j, path, "ks", true, false);
-  m.p.cn = r.number(j, path, "cn", true, false);
-  m.p.cs = r.number(j, path, "cs", true, false);
+  for (const ContactField* f : law_fields(law, false)) m.p.*f->member = r.number(j, path, f->name, true, false);
   m.p.mu = friction_coefficient(m.friction_deg);
   check_params(m.p, r.file, path);
   return m;
@@ -116,11 +140,10 @@ nlohmann::json material_table_to_json(const MaterialTable& t) {
                         {"friction_deg", m.friction_deg},
                         {"vp", number_or_null(m.vp)},
                         {"vsd", number_or_null(m.vsd)},
-                        {"vs", number_or_null(m.vs)},
-                        {"kn", m.p.kn},
-                        {"ks", m.p.ks},
-                        {"cn", m.p.cn},
-                        {"cs", m.p.cs}});
+                        {"vs", number_or_null(m.vs)}});
+    // The law only where it is not the linear one: a linear set reads as it did before laws were chosen.
+    if (m.p.law != ContactLaw::linear) mats.back()["law"] = law_name(m.p.law);
+    for (const ContactField* f : law_fields(m.p.law, false)) mats.back()[f->name] = m.p.*f->member;
   }
   json over = json::object();
   for (int a = 0; a < t.size(); ++a)
@@ -128,8 +151,10 @@ nlohmann::json material_table_to_json(const MaterialTable& t) {
       if (t.is_overridden(a, b)) {
         const ContactParams& p = t.pair(a, b);
         // mu, not the angle: an override may come as mu, and atan/tan would not return the same bits.
-        over[t.material(a).name + "/" + t.material(b).name] =
-            json{{"kn", p.kn}, {"ks", p.ks}, {"cn", p.cn}, {"cs", p.cs}, {"mu", p.mu}};
+        json o = json::object();
+        if (p.law != ContactLaw::linear) o["law"] = law_name(p.law);
+        for (const ContactField* f : law_fields(p.law, true)) o[f->name] = p.*f->member;
+        over[t.material(a).name + "/" + t.material(b).name] = o;
       }
   json j{{"source", "explicit"}, {"materials", mats}};
   if (!over.empty()) j["overrides"] = over;
@@ -188,15 +213,23 @@ MaterialTable material_table_from_json(const nlohmann::json& j, const std::strin
           throw InputError(file, kp, "material names from: " + known, "\"" + name + "\"");
         }
       const json& v = r.object(o.value(), kp);
-      r.only(v, kp, {"kn", "ks", "cn", "cs", "mu", "friction_deg"});
+      ContactParams p = t.pair(a, b);
+      // An override may change the pair's law; the fields of the law it ends with may be given, each
+      // defaulting to the pair's value (0 for a field the pair's former law did not read).
+      const ContactLaw law = r.law(v, kp, p.law);
+      std::vector<std::string> keys{"law", "friction_deg"};
+      for (const ContactField* f : law_fields(law, true)) keys.push_back(f->name);
+      r.only(v, kp, keys);
       if (v.contains("mu") && v.contains("friction_deg"))
         throw InputError(file, kp, "one of mu, friction_deg", "both");
-      ContactParams p = t.pair(a, b);
-      p.kn = r.number(v, kp, "kn", false, false, p.kn);
-      p.ks = r.number(v, kp, "ks", false, false, p.ks);
-      p.cn = r.number(v, kp, "cn", false, false, p.cn);
-      p.cs = r.number(v, kp, "cs", false, false, p.cs);
-      p.mu = r.number(v, kp, "mu", false, false, p.mu);
+      if (law != p.law) {
+        ContactParams q;
+        q.law = law;
+        for (const ContactField& f : kContactFields)
+          if ((f.laws & law_bit(p.law)) && (f.laws & law_bit(law))) q.*f.member = p.*f.member;
+        p = q;
+      }
+      for (const ContactField* f : law_fields(law, true)) p.*f->member = r.number(v, kp, f->name, false, false, p.*f->member);
       if (v.contains("friction_deg")) {
         const double phi = r.number(v, kp, "friction_deg", true, false);
         if (!(phi >= 0 && phi < 90)) throw InputError(file, kp + ".friction_deg", "0 <= phi < 90 degrees", value_text(phi));
