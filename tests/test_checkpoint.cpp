@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -485,7 +486,17 @@ TEST(Checkpoint, FileMatchesTheSchemaPage) {
   World w = driven_scene();
   TempDir dir;
   write_checkpoint(dir / "s.h5", w, test_provenance(), sample_state());
-  const std::vector<std::string> have = h5::File::open_read(dir / "s.h5").list_contents();
+  std::vector<std::string> have = h5::File::open_read(dir / "s.h5").list_contents();
+  // The paths a table of linear pairs leaves out (each pair's law, the other laws' fields): from the same
+  // scene with one pair under the Hertz law.
+  std::vector<ContactParams> table = w.pair_table;
+  table[0].law = ContactLaw::hertz;
+  table[0].E = 1e8;
+  table[0].en = 0.5;
+  w.set_materials(w.n_mat, table);
+  write_checkpoint(dir / "h.h5", w, test_provenance(), sample_state());
+  for (const std::string& p : h5::File::open_read(dir / "h.h5").list_contents())
+    if (std::find(have.begin(), have.end(), p) == have.end()) have.push_back(p);
 
   std::vector<std::regex> pats;
   for (const std::string& d : doc) pats.push_back(path_pattern(d));

@@ -36,7 +36,7 @@
 // term (strain_energy), and F_el δ̇ and f_s v_t (sticking) are its differences — exactly for the linear
 // spring, to second order in the step for a spring whose stiffness changes with the overlap.
 //
-// Adding a law: a struct like LinearLaw below, its id and name and its rows of kContactFields in
+// Adding a law: a struct like HertzLaw below, its id and name and its rows of kContactFields in
 // contact_params.hpp, a case in with_law(), and its closed-form tests (test_engine_physics.cpp).
 #include <cmath>
 #include <numbers>
@@ -80,10 +80,45 @@ struct LinearLaw {
   // evaluate4: pair_forces.cpp (it needs the AVX2 unit and the vector kernel's stretch).
 };
 
+// Hertz's normal law for two spheres of the elements' radii (the usual choice of 2D DEM codes that use it),
+// with the damping of the Hertz–Mindlin model as EDEM and LAMMPS write it (Tsuji's δ^(1/4) form):
+//   F_el = (4/3) E* √R* δ^(3/2),   S_n = dF_el/dδ = 2 E* √(R* δ),
+//   F_n  = F_el + 2 √(5/6) β √(S_n m*) δ̇,   β = −ln e / √(ln² e + π²)  (0 for e = 1),
+// clipped at 0. The dashpot grows as δ^(1/4), which makes the restitution the same at every impact speed.
+// The elastic energy is (8/15) E* √R* δ^(5/2). Between two materials of one role E* is the harmonic mean
+// of theirs (kContactFields): 1/E* = (1 − ν_a²)/E_a + (1 − ν_b²)/E_b, a material's own E* being E/(2(1 − ν²)).
+// Tangentially the shared linear spring (k_s, c_s, μ) acts,
+// not Mindlin's k_t = 8 G* √(R* δ): the spring then stores f_s²/2k_s whatever the overlap did since, which
+// keeps its energy a state term for the ledger.
+struct HertzLaw {
+  static constexpr bool kNeedsSizes = true;
+  static constexpr bool kFourLane = false;
+  static double beta(double en) {
+    const double l = std::log(en);
+    return -l / std::sqrt(l * l + std::numbers::pi * std::numbers::pi);
+  }
+  static void normal(const ContactParams& p, double delta, double ddot, const PairSizes& z, double* fn, double* fel) {
+    const double a = std::sqrt(z.r_eff * delta);  // √(R* δ)
+    *fel = (4.0 / 3.0) * p.E * a * delta;
+    const double sn = 2 * p.E * a;
+    double f = *fel + 2 * std::sqrt(5.0 / 6.0) * beta(p.en) * std::sqrt(sn * z.m_eff) * ddot;
+    if (f < 0) f = 0;
+    *fn = f;
+  }
+  static double strain_energy(const ContactParams& p, double delta, const PairSizes& z) {
+    return (8.0 / 15.0) * p.E * std::sqrt(z.r_eff * delta) * delta * delta;
+  }
+  // S_n at the largest overlap a run allows (overlap_ratio · r) and the largest R* (a flat wall: r_max).
+  static double stiffness_bound(const ContactParams& p, double r_max, double overlap_ratio) {
+    return 2 * p.E * r_max * std::sqrt(overlap_ratio);
+  }
+};
+
 // The registration of the laws with the kernels: f called with the evaluator of law l.
 template <class F>
 inline decltype(auto) with_law(ContactLaw l, F&& f) {
   switch (l) {
+    case ContactLaw::hertz: return f(HertzLaw{});
     case ContactLaw::linear: break;
   }
   return f(LinearLaw{});

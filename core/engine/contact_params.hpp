@@ -12,12 +12,12 @@
 namespace pilebed {
 
 // The normal law of a pair. The id is what a checkpoint stores (`materials/law`): append, never renumber.
-enum class ContactLaw : std::int32_t { linear = 0 };
-inline constexpr int kContactLaws = 1;
-inline constexpr const char* kContactLawNames[kContactLaws] = {"linear"};
+enum class ContactLaw : std::int32_t { linear = 0, hertz = 1 };
+inline constexpr int kContactLaws = 2;
+inline constexpr const char* kContactLawNames[kContactLaws] = {"linear", "hertz"};
 
 inline constexpr const char* law_name(ContactLaw l) { return kContactLawNames[static_cast<int>(l)]; }
-// The law of a name ("linear"); false if there is none.
+// The law of a name ("linear", "hertz"); false if there is none.
 inline bool law_from_name(std::string_view s, ContactLaw* out) {
   for (int i = 0; i < kContactLaws; ++i)
     if (s == kContactLawNames[i]) {
@@ -36,6 +36,8 @@ struct ContactParams {
   double cn = 0;  // linear: normal dashpot, N·s/m
   double cs = 0;  // tangential dashpot, N·s/m
   double mu = 0;  // Coulomb coefficient tan(phi), -
+  double E = 0;   // hertz: the pair's effective modulus E*, 1/E* = (1 − ν_a²)/E_a + (1 − ν_b²)/E_b, Pa
+  double en = 0;  // hertz: the normal restitution coefficient its dashpot is set for, -
   ContactLaw law = ContactLaw::linear;
 };
 
@@ -69,6 +71,10 @@ inline constexpr ContactField kContactFields[] = {
      "a tangential dashpot >= 0 N*s/m"},
     {"mu", nullptr, &ContactParams::mu, kEveryLaw, FieldCheck::non_negative, FieldCombine::min,
      "a friction coefficient >= 0"},
+    {"E", "Pa", &ContactParams::E, law_bit(ContactLaw::hertz), FieldCheck::positive, FieldCombine::harmonic,
+     "an effective modulus E* > 0 Pa"},
+    {"en", nullptr, &ContactParams::en, law_bit(ContactLaw::hertz), FieldCheck::unit_interval, FieldCombine::mean,
+     "a restitution coefficient in (0, 1]"},
 };
 
 inline bool field_value_ok(const ContactField& f, double v) {

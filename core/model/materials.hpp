@@ -29,7 +29,8 @@
 //     "poisson", "spt_n", "h", "friction_deg", "vp", "vsd", "vs", "kn", "ks", "cn", "cs" }
 // where spt_n, h, vp, vsd, vs may be null (not applicable, "–" in Table 1). mu is always tan(friction_deg).
 // The contact law: "law" in a record or an override, "linear" (the default, the keys above) or another
-// registered law (core/engine/contact_params.hpp) with its own keys instead of kn and cn.
+// registered law (core/engine/contact_params.hpp) with its own keys instead of kn and cn: "hertz" reads
+// "E" (the effective modulus E*, Pa) and "en" (the normal restitution), beside ks, cs and the friction.
 // Two materials of one role must share a law (no default rule combines two); an override may change a
 // pair's law, its fields then defaulting to the pair's where both laws read them.
 // material_table_to_json writes the explicit form; reading it back gives the same table bit for bit.
