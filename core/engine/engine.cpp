@@ -146,12 +146,9 @@ int element_segment_forces(World& w, double dt_hist) {
     Contact& c = C[q];
     const ElemHot& ea = E[c.a];
     const Segment& sg = S[c.b];
-    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
-    const double u = segment_param(sg.world_ax, sg.world_ay, sg.world_bx, sg.world_by, ea.x, ea.y);
-    const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y;
-    const double rs = ea.r + sg.half_t;
-    const double d2 = dx * dx + dy * dy;
-    const bool apart = d2 >= rs * rs || !(d2 > 0);
+    const SegmentGap gap = segment_gap(ea, sg);
+    const double dx = gap.dx, dy = gap.dy, rs = gap.rs, d2 = gap.d2;
+    const bool apart = gap.apart();
     if (apart && !contact_held(c, F[q])) continue;
     // The geometry, also where apart (the release books the last drift with it; none where d = 0).
     const double d = d2 > 0 ? std::sqrt(d2) : 1.0;
@@ -425,20 +422,25 @@ ContactGeometry contact_geometry(const World& w, std::size_t k) {
   ContactGeometry g;
   const Contact& c = w.contacts[k];
   const ElemHot& ea = w.el[c.a];
+  // Touching as the force pass decides it (element_gap, segment_gap: d² < (r_a + r_b)²), so that a contact
+  // the law saw is a contact measured. The distance measured is hypot's, as it always was: the force pass's
+  // √(dx² + dy²) rounds twice and differs from it in the last bit for some pairs, which would move the bits
+  // of every measurement made from the normal and the contact point (the normal forces of a checkpoint's
+  // contact lines, a pile's tip and face forces, the biaxial stresses); the force pass keeps its own.
   if (k < w.n_cc) {
-    const ElemHot& eb = w.el[c.b];
-    const double dx = eb.x - ea.x, dy = eb.y - ea.y, d = std::hypot(dx, dy);
-    g.overlap = ea.r + eb.r - d;
-    if (g.overlap <= 0 || !(d > 0)) return g;
-    g.nx = dx / d; g.ny = dy / d;
+    const ElementGap gap = element_gap(ea, w.el[c.b]);
+    const double d = std::hypot(gap.dx, gap.dy);
+    g.overlap = gap.rs - d;
+    if (gap.apart() || !(d > 0)) return g;
+    g.nx = gap.dx / d; g.ny = gap.dy / d;
   } else if (k < w.n_cc + w.n_cs) {
     const Segment& sg = w.segs[c.b];
-    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
-    const double u = segment_param(sg.world_ax, sg.world_ay, sg.world_bx, sg.world_by, ea.x, ea.y);
-    const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y, d = std::hypot(dx, dy);
-    g.overlap = ea.r + sg.half_t - d;
-    if (g.overlap <= 0 || !(d > 0)) return g;
-    g.nx = dx / d; g.ny = dy / d;
+    const SegmentGap gap = segment_gap(ea, sg);
+    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay, u = gap.u;
+    const double d = std::hypot(gap.dx, gap.dy);
+    g.overlap = gap.rs - d;
+    if (gap.apart()) return g;
+    g.nx = gap.dx / d; g.ny = gap.dy / d;
     if (sg.feature_override != WallFeature::Other) g.feature = sg.feature_override;
     else if ((sg.tip_at_b && u >= 1.0) || (!sg.tip_at_b && u <= 0.0)) g.feature = WallFeature::Tip;
     else {

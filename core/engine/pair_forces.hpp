@@ -29,6 +29,20 @@ inline ElementGap element_gap(const ElemHot& a, const ElemHot& b) {
   return {dx, dy, a.r + b.r, dx * dx + dy * dy};
 }
 
+// An element and a wall capsule as the force pass tests them: the offset from the element's centre to the
+// nearest point of the wall's centre line (at parameter u along it), the sum of the radii and the squared
+// distance; apart where d² ≥ (r + half thickness)² or where the centre lies on the line (no normal).
+struct SegmentGap {
+  double dx, dy, rs, d2, u;
+  bool apart() const { return d2 >= rs * rs || !(d2 > 0); }
+};
+inline SegmentGap segment_gap(const ElemHot& a, const Segment& sg) {
+  const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
+  const double u = segment_param(sg.world_ax, sg.world_ay, sg.world_bx, sg.world_by, a.x, a.y);
+  const double dx = sg.world_ax + u * ex - a.x, dy = sg.world_ay + u * ey - a.y;
+  return {dx, dy, a.r + sg.half_t, dx * dx + dy * dy, u};
+}
+
 // Contacts [k0, k1) of the element–element range, scalar: each contact's force, history and books, and its
 // force added into its two elements' sums (World::esum) in list order, which is key order. [k0, k1) is one
 // chunk of w.scatter (or within one): a side its spill bit marks goes to `aside` instead, for add_aside()
