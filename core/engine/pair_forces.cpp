@@ -350,7 +350,9 @@ PILEBED_AVX2 __attribute__((always_inline)) inline Law4Out linear_law4(const Con
 
 // The law on the contacts st keeps (from k0), four at a time: the four-lane evaluation where the four pairs
 // are of a law that has one (the linear law), else each contact on its own as the scalar kernel does it
-// (pair_contact); then the torques, a driven side's power and the stores.
+// (pair_contact); then the torques, a driven side's power and the stores. kMixed false: every pair of the
+// table is linear, and the loop asks no group for its law.
+template <bool kMixed>
 PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stretch& st) {
   const ElemHot* E = w.el.data();
   Contact* C = w.contacts.data();
@@ -368,12 +370,14 @@ PILEBED_AVX2 void law_avx2(World& w, double dt_hist, std::int64_t k0, const Stre
                       (cl[3] & World::kClassPair) == p0;
     const ContactParams* P[4];
     for (int l = 0; l < 4; ++l) P[l] = PT + (cl[l] & World::kClassPair);
-    const bool linear = same ? P[0]->law == ContactLaw::linear
-                             : P[0]->law == ContactLaw::linear && P[1]->law == ContactLaw::linear &&
-                                   P[2]->law == ContactLaw::linear && P[3]->law == ContactLaw::linear;
-    if (!linear) [[unlikely]] {
-      law_lanes_scalar(w, dt_hist, j, std::min<std::int64_t>(4, st.n - i));
-      continue;
+    if constexpr (kMixed) {
+      const bool linear = same ? P[0]->law == ContactLaw::linear
+                               : P[0]->law == ContactLaw::linear && P[1]->law == ContactLaw::linear &&
+                                     P[2]->law == ContactLaw::linear && P[3]->law == ContactLaw::linear;
+      if (!linear) {
+        law_lanes_scalar(w, dt_hist, j, std::min<std::int64_t>(4, st.n - i));
+        continue;
+      }
     }
     Contact* c[4] = {C + j[0], C + j[1], C + j[2], C + j[3]};
     ContactForce* f[4] = {F + j[0], F + j[1], F + j[2], F + j[3]};
@@ -505,10 +509,13 @@ int pair_forces_avx2(World& w, double dt_hist, std::int64_t k0, std::int64_t k1,
   if (!vector_kernel_available()) return pair_forces_scalar(w, dt_hist, k0, k1, aside);
   Stretch st;
   int bad = 0;
+  const bool mixed = std::any_of(w.pair_table.begin(), w.pair_table.end(),
+                                 [](const ContactParams& p) { return p.law != ContactLaw::linear; });
   for (std::int64_t k = k0; k < k1; k += kStretch) {
     const std::int64_t ke = std::min(k1, k + kStretch), kv = k + (ke - k) / 4 * 4;
     bad |= geometry_avx2(w, k, (kv - k) / 4, k1, st);
-    law_avx2(w, dt_hist, k, st);
+    if (mixed) law_avx2<true>(w, dt_hist, k, st);
+    else law_avx2<false>(w, dt_hist, k, st);
     if (any_spill(w.scatter.spill.data() + k, kv - k)) scatter_avx2<true>(w, k, st.off, st.n, aside);
     else scatter_avx2<false>(w, k, st.off, st.n, nullptr);
     if (kv < ke) bad |= pair_forces_scalar(w, dt_hist, kv, ke, aside);  // the tail below four, adds last in the list
