@@ -138,18 +138,17 @@ int element_segment_forces(World& w, double dt_hist) {
   const Segment* S = w.segs.data();
   const std::int32_t* bslot = w.body_slot.data();
   const double *bvx = w.bvx.data(), *bvy = w.bvy.data();
+  const double* binvm = w.binvm.data();
+  const std::int32_t* ebody = w.ebody.data();
   int bad = 0;
 #pragma omp parallel for schedule(static) reduction(| : bad)
   for (std::int64_t q = ncc; q < ncc + ncs; ++q) {
     Contact& c = C[q];
     const ElemHot& ea = E[c.a];
     const Segment& sg = S[c.b];
-    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
-    const double u = segment_param(sg.world_ax, sg.world_ay, sg.world_bx, sg.world_by, ea.x, ea.y);
-    const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y;
-    const double rs = ea.r + sg.half_t;
-    const double d2 = dx * dx + dy * dy;
-    const bool apart = d2 >= rs * rs || !(d2 > 0);
+    const SegmentGap gap = segment_gap(ea, sg);
+    const double dx = gap.dx, dy = gap.dy, rs = gap.rs, d2 = gap.d2;
+    const bool apart = gap.apart();
     if (apart && !contact_held(c, F[q])) continue;
     // The geometry, also where apart (the release books the last drift with it; none where d = 0).
     const double d = d2 > 0 ? std::sqrt(d2) : 1.0;
@@ -163,7 +162,9 @@ int element_segment_forces(World& w, double dt_hist) {
       release_contact(c, F[q], PT[ea.mat * nm + sg.mat].ks, nx, ny, vbx - vax, vby - vay, d2 > 0 ? dt_hist : 0.0);
       continue;
     }
-    const double ft = apply_contact_law(PT[ea.mat * nm + sg.mat], nx, ny, delta, vbx - vax, vby - vay, dt_hist, c, F[q]);
+    const auto sizes = [&] { return element_wall_sizes(ea.r, binvm[ebody[c.a]]); };
+    const double ft =
+        apply_contact_law(PT[ea.mat * nm + sg.mat], {nx, ny, delta, vbx - vax, vby - vay}, sizes, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     c.w_bnd += (F[q].fx * vbx + F[q].fy * vby) * dt_hist;
@@ -206,7 +207,8 @@ int element_plane_forces(World& w, double dt_hist) {
       release_contact(c, F[q], PT[ea.mat * nm + pl.mat].ks, nx, ny, -vax, -vay, dt_hist);
       continue;
     }
-    const double ft = apply_contact_law(PT[ea.mat * nm + pl.mat], nx, ny, delta, -vax, -vay, dt_hist, c, F[q]);
+    const auto sizes = [&] { return element_wall_sizes(ea.r, w.binvm[w.ebody[c.a]]); };
+    const double ft = apply_contact_law(PT[ea.mat * nm + pl.mat], {nx, ny, delta, -vax, -vay}, sizes, dt_hist, c, F[q]);
     F[q].ta = arm_a * ft;
     F[q].tb = 0;
     bad |= delta > ratio * ea.r;
@@ -290,7 +292,11 @@ void check_finite(const World& w) {
 
 CriticalStep critical_dt(const World& w) {
   CriticalStep out;
-  for (const ContactParams& p : w.pair_table) out.k_max = std::max({out.k_max, p.kn, p.ks});
+  // A law whose stiffness grows with the overlap is bounded at the largest element and the overlap limit.
+  double r_max = 0;
+  for (const ElemHot& e : w.el) r_max = std::max(r_max, e.r);
+  for (const ContactParams& p : w.pair_table)
+    out.k_max = std::max(out.k_max, contact_stiffness_bound(p, r_max, w.params.max_overlap_ratio));
   double omega_max = 0;
   for (std::size_t b = 0; b < w.bx.size(); ++b) {
     if (w.bkind[b] != BodyKind::Dynamic) continue;
@@ -416,20 +422,25 @@ ContactGeometry contact_geometry(const World& w, std::size_t k) {
   ContactGeometry g;
   const Contact& c = w.contacts[k];
   const ElemHot& ea = w.el[c.a];
+  // Touching as the force pass decides it (element_gap, segment_gap: d² < (r_a + r_b)²), so that a contact
+  // the law saw is a contact measured. The distance measured is hypot's, as it always was: the force pass's
+  // √(dx² + dy²) rounds twice and differs from it in the last bit for some pairs, which would move the bits
+  // of every measurement made from the normal and the contact point (the normal forces of a checkpoint's
+  // contact lines, a pile's tip and face forces, the biaxial stresses); the force pass keeps its own.
   if (k < w.n_cc) {
-    const ElemHot& eb = w.el[c.b];
-    const double dx = eb.x - ea.x, dy = eb.y - ea.y, d = std::hypot(dx, dy);
-    g.overlap = ea.r + eb.r - d;
-    if (g.overlap <= 0 || !(d > 0)) return g;
-    g.nx = dx / d; g.ny = dy / d;
+    const ElementGap gap = element_gap(ea, w.el[c.b]);
+    const double d = std::hypot(gap.dx, gap.dy);
+    g.overlap = gap.rs - d;
+    if (gap.apart() || !(d > 0)) return g;
+    g.nx = gap.dx / d; g.ny = gap.dy / d;
   } else if (k < w.n_cc + w.n_cs) {
     const Segment& sg = w.segs[c.b];
-    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay;
-    const double u = segment_param(sg.world_ax, sg.world_ay, sg.world_bx, sg.world_by, ea.x, ea.y);
-    const double dx = sg.world_ax + u * ex - ea.x, dy = sg.world_ay + u * ey - ea.y, d = std::hypot(dx, dy);
-    g.overlap = ea.r + sg.half_t - d;
-    if (g.overlap <= 0 || !(d > 0)) return g;
-    g.nx = dx / d; g.ny = dy / d;
+    const SegmentGap gap = segment_gap(ea, sg);
+    const double ex = sg.world_bx - sg.world_ax, ey = sg.world_by - sg.world_ay, u = gap.u;
+    const double d = std::hypot(gap.dx, gap.dy);
+    g.overlap = gap.rs - d;
+    if (gap.apart()) return g;
+    g.nx = gap.dx / d; g.ny = gap.dy / d;
     if (sg.feature_override != WallFeature::Other) g.feature = sg.feature_override;
     else if ((sg.tip_at_b && u >= 1.0) || (!sg.tip_at_b && u <= 0.0)) g.feature = WallFeature::Tip;
     else {
@@ -482,8 +493,8 @@ const Ledger& evaluate_ledger(World& w) {
       const ElementGap g = element_gap(ea, eb);
       if (g.apart()) continue;
       const double delta = g.rs - std::sqrt(g.d2);
-      const ContactParams& p = w.pair(ea.mat, eb.mat);
-      SE[k] = 0.5 * p.kn * delta * delta + c.fs * c.fs / (2 * p.ks);
+      const auto sizes = [&] { return element_pair_sizes(ea.r, eb.r, w.binvm[w.ebody[c.a]], w.binvm[w.ebody[c.b]]); };
+      SE[k] = contact_strain_energy(w.pair(ea.mat, eb.mat), delta, c.fs, sizes);
     }
 #pragma omp for schedule(static)
     for (std::int64_t k = ncc; k < nc; ++k) {
@@ -492,8 +503,8 @@ const Ledger& evaluate_ledger(World& w) {
       const ContactGeometry g = contact_geometry(w, kk);
       if (!g.touching) continue;
       const int mb = kk < w.n_cc + w.n_cs ? w.segs[c.b].mat : w.planes[c.b].mat;
-      const ContactParams& p = w.pair(E[c.a].mat, mb);
-      SE[k] = 0.5 * p.kn * g.overlap * g.overlap + c.fs * c.fs / (2 * p.ks);
+      const auto sizes = [&] { return element_wall_sizes(E[c.a].r, w.binvm[w.ebody[c.a]]); };
+      SE[k] = contact_strain_energy(w.pair(E[c.a].mat, mb), g.overlap, c.fs, sizes);
     }
   }
   double es = 0, dv = w.retired_visc, df = w.retired_fric, wb = w.retired_w;
