@@ -41,6 +41,15 @@ fs::path edited(const fs::path& src, const std::string& from, const std::string&
   return out;
 }
 
+// A Python snippet written to a temporary file and run by /usr/bin/python3: its exit status.
+int run_python(const std::string& py, const std::string& name) {
+  const fs::path script = fs::temp_directory_path() / ("pilebed_" + name + "_" + std::to_string(::getpid()) + ".py");
+  std::ofstream(script) << py;
+  const int rc = run("/usr/bin/python3 '" + script.string() + "'");
+  fs::remove(script);
+  return rc;
+}
+
 const std::string kCheck = "/usr/bin/python3 '" PILEBED_SOURCE_DIR "/workflows/tools/record_numbers.py' ";
 
 }  // namespace
@@ -75,10 +84,7 @@ assert t['closed_below_open']['verdict'] == 'reproduced'               # +0.2 on
 assert t['closed_shaft_above']['verdict'] == 'reproduced'              # R_s 2 against 1 on every bed
 print('ok')
 )";
-  const fs::path script = fs::temp_directory_path() / ("pilebed_verdict_" + std::to_string(::getpid()) + ".py");
-  std::ofstream(script) << py;
-  EXPECT_EQ(run("/usr/bin/python3 '" + script.string() + "'"), 0);
-  fs::remove(script);
+  EXPECT_EQ(run_python(py, "verdict"), 0);
 }
 
 TEST(Records, TheReadmesQuoteTheirRecords) {
@@ -117,8 +123,5 @@ assert abs(c['Q'] - (375e3 * 18.4011 * 1.41249 + 0.5 * 19e3 * 22.4025)) < 0.002 
 assert abs(b.phi_for(c['Q'], 375e3, 19e3, 1.0, 7.0) - 30) < 1e-6
 print('ok')
 )";
-  const fs::path script = fs::temp_directory_path() / ("pilebed_bearing_" + std::to_string(::getpid()) + ".py");
-  std::ofstream(script) << py;
-  EXPECT_EQ(run("/usr/bin/python3 '" + script.string() + "'"), 0);
-  fs::remove(script);
+  EXPECT_EQ(run_python(py, "bearing"), 0);
 }
